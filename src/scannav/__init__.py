@@ -1,3 +1,36 @@
-"""scannav: SCAN, a self-trained controller for autonomous navigation (deep RL on RGB-D), with an embedded simulator."""
+"""scannav: SCAN, a self-trained controller for autonomous navigation (deep RL on RGB-D), with an embedded simulator.
+
+Importing the package registers the Gymnasium ids ``ScanNav-Static-v0``,
+``ScanNav-Dynamic-v0``, ``ScanNav-Unknown-v0``, ``ScanNav-Tiny-v0`` and
+``ScanNav-Corridor-v0``; ``gymnasium.make_vec(id, num_envs)`` builds the native
+batched vector env.
+"""
 
 __version__ = "0.1.0"
+
+COURSE_IDS = {
+    "ScanNav-Static-v0": "static",
+    "ScanNav-Dynamic-v0": "dynamic",
+    "ScanNav-Unknown-v0": "unknown",
+    "ScanNav-Tiny-v0": "tiny",
+    "ScanNav-Corridor-v0": "corridor",
+}
+"""Registered Gymnasium ids and the shipped course each one flies."""
+
+
+def _register() -> None:
+    import gymnasium
+
+    for env_id, course in COURSE_IDS.items():
+        if env_id in gymnasium.registry:
+            continue
+        gymnasium.register(
+            id=env_id,
+            entry_point="scannav.env.scan_env:ScanNavEnv",
+            vector_entry_point="scannav.env.vector_env:ScanNavVectorEnv",
+            kwargs={"course": course},
+            disable_env_checker=False,
+        )
+
+
+_register()

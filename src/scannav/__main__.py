@@ -1,0 +1,5 @@
+"""``python -m scannav`` = the ``scannav`` command."""
+
+from .cli import main
+
+raise SystemExit(main())

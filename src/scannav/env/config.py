@@ -1,0 +1,43 @@
+"""The environment's configuration: the world plus the task (rewards, starts, detection, noise)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..config import WorldConfig
+from ..perception.obstacles import DetectorConfig
+from .noise import NoiseConfig
+from .rewards import RewardConfig
+from .starts import StartConfig
+
+OBS_MODES = ("depth", "rgb", "rgbd")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything a :class:`~scannav.env.scan_env.ScanNavEnv` needs besides the course."""
+
+    obs_mode: str = "rgbd"
+    """Observation keys: "depth" (depth only), "rgb" (rgb only) or "rgbd" (both), paper §3."""
+    max_steps: int | None = None
+    """Step limit (sets ``truncated``); None = 2.5x the route length at full gas, plus 50."""
+    world: WorldConfig = field(default_factory=WorldConfig)
+    """Camera, flight limits and mover schedule."""
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    """Onboard obstacle detection (RANSAC floor removal, collision threshold)."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """Scales of the four reward terms."""
+    start: StartConfig = field(default_factory=StartConfig)
+    """Start distribution: D, RSP or CSS."""
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    """Optional camera noise (paper §6.2); off by default."""
+    terminate_on_collision: bool = True
+    """End the episode on an onboard-detected collision, as in the paper (§3: collision is terminal)."""
+    goal_reached_requires_no_crash: bool = True
+    """A step that reaches the goal but also makes ground-truth contact counts as a crash, not a success."""
+
+    def __post_init__(self) -> None:
+        if self.obs_mode not in OBS_MODES:
+            raise ValueError(f"EnvConfig.obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"EnvConfig.max_steps must be >= 1 or None, got {self.max_steps}")

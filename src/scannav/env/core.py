@@ -1,0 +1,164 @@
+"""The SCAN task over a batch of worlds: one step = fly, render, detect, reward.
+
+This is the orchestration shared by the single Gymnasium env and the native
+vector env (dm_control's Task/Physics split: :class:`~scannav.world.world.WorldBatch`
+is the physics, this module is the task). Everything heavy is a batched numba
+kernel: the flight sweep, the ray caster and the RANSAC detector all take the
+whole batch in one call; the per-env Python work is only reward bookkeeping.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..perception.obstacles import ObstacleDetector
+from ..sensors.camera import Camera
+from ..world.course import Course
+from ..world.route import Route
+from ..world.world import WorldBatch
+from . import rewards as R
+from .config import EnvConfig
+from .noise import apply_noise
+from .starts import CSSTable, StartSampler, StartState
+
+
+@dataclass
+class StepOut:
+    """Batched result of :meth:`TaskBatch.step` (arrays have the batch first)."""
+
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    terms: dict[str, np.ndarray]
+    """Reward per term, (B,) each."""
+    collision: np.ndarray
+    """Onboard-detected collision (paper §3), (B,) bool."""
+    crash: np.ndarray
+    """Ground-truth contact or leaving the bounds, (B,) bool."""
+    success: np.ndarray
+    """Goal reached without ground-truth contact, (B,) bool."""
+    obstacle_distance_m: np.ndarray
+    """Onboard obstacle distance from the drone centre, (B,) (inf when none visible)."""
+
+
+class TaskBatch:
+    """B independent SCAN episodes stepped together."""
+
+    def __init__(self, course: Course, cfg: EnvConfig, n: int, css_table: CSSTable | None = None):
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        self.course, self.cfg, self.n = course, cfg, n
+        self.world = WorldBatch(course, cfg.world, n)
+        self.camera = Camera(course.geometry, cfg.world.camera)
+        self.detector = ObstacleDetector(cfg.world.camera, cfg.detector, seed=0)
+        self.route = Route(course.route_m)
+        self.css_table = css_table if css_table is not None else CSSTable(cfg.start.n_subsets)
+        self.samplers = [StartSampler(course, cfg.start, self.css_table) for _ in range(n)]
+        fl = cfg.world.flight
+        self.max_steps = cfg.max_steps or int(2.5 * self.route.length_m / fl.max_forward_step_m) + 50
+        self._area_lo = np.array([a.region.lo_m for a in course.areas], dtype=np.float64).reshape(-1, 3)
+        self._area_hi = np.array([a.region.hi_m for a in course.areas], dtype=np.float64).reshape(-1, 3)
+        self._goal_lo = np.asarray(course.goal.region.lo_m, dtype=np.float64)
+        self._goal_hi = np.asarray(course.goal.region.hi_m, dtype=np.float64)
+        # Per-episode bookkeeping.
+        self.rngs: list[np.random.Generator] = [np.random.default_rng(i) for i in range(n)]
+        self.starts: list[StartState | None] = [None] * n
+        self.progress_m = np.zeros(n)
+        self.best_area = np.full(n, -1, dtype=np.int64)
+        self.ep_return = np.zeros(n)
+        self.ep_len = np.zeros(n, dtype=np.int64)
+        self.ep_terms = {t: np.zeros(n) for t in R.TERMS}
+        self.ep_path_m = np.zeros(n)
+        self.frame = None
+
+    # -- queries ---------------------------------------------------------------
+    def area_index(self, pos_world_m: np.ndarray) -> np.ndarray:
+        """Index of the first area containing each position (B,), -1 if none."""
+        if len(self._area_lo) == 0:
+            return np.full(len(pos_world_m), -1, dtype=np.int64)
+        inside = np.all((pos_world_m[:, None] >= self._area_lo) & (pos_world_m[:, None] <= self._area_hi), axis=2)
+        return np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
+
+    def in_goal(self, pos_world_m: np.ndarray) -> np.ndarray:
+        """True where the position is inside the goal region (B,)."""
+        return np.all((pos_world_m >= self._goal_lo) & (pos_world_m <= self._goal_hi), axis=1)
+
+    # -- episode control ---------------------------------------------------------
+    def seed(self, i: int, seed: int | None) -> None:
+        """Re-seed env ``i``'s generator (Gymnasium's reset(seed=...))."""
+        self.rngs[i] = np.random.default_rng(seed)
+
+    def reset(self, i: int, start: StartState | None = None) -> None:
+        """Start a new episode in env ``i`` from ``start`` or a sampled start state."""
+        rng = self.rngs[i]
+        # Movers are re-drawn along their path first (paper §6), so RSP checks clearance against them.
+        self.world.randomize_movers(i, rng)
+        if start is None:
+            start = self.samplers[i].sample(rng, self.world.mover_offsets_m()[i])
+        self.world.reset(i, start.pos_world_m, start.yaw_rad, rng, randomize_movers=False)
+        self.starts[i] = start
+        pos = self.world.pos_world_m[i : i + 1]
+        self.progress_m[i] = self.route.project(pos)[0]
+        self.best_area[i] = self.area_index(pos)[0]
+        self.ep_return[i] = 0.0
+        self.ep_len[i] = 0
+        self.ep_path_m[i] = 0.0
+        for t in R.TERMS:
+            self.ep_terms[t][i] = 0.0
+
+    def end_episode(self, i: int) -> None:
+        """Feed env ``i``'s finished episode return to the CSS table (paper §3.1.2)."""
+        if self.starts[i] is not None:
+            self.samplers[i].episode_done(self.starts[i], float(self.ep_return[i]))
+
+    # -- stepping ----------------------------------------------------------------
+    def render(self, with_ids: bool = False):
+        """Render every env's onboard camera; applies the optional noise model."""
+        frame = self.world.render(self.camera, with_ids=with_ids)
+        if self.cfg.noise.enabled:
+            frame.depth_m, frame.rgb = apply_noise(frame.depth_m, frame.rgb, self.cfg.noise, self.rngs[0])
+        self.frame = frame
+        return frame
+
+    def step(self, actions: np.ndarray) -> StepOut:
+        """Advance all envs one high-level action; the caller resets finished envs."""
+        res = self.world.step(actions)  # validates actions; raises before changing anything
+        frame = self.render()
+        det = self.detector.detect_batch(frame.depth_m, self.world.rot_world_body)
+        pos = self.world.pos_world_m
+        crash = res.crashed | res.out_of_bounds
+        collision = np.asarray(det.collision, dtype=bool)
+        goal = self.in_goal(pos) & ~(crash & self.cfg.goal_reached_requires_no_crash)
+        area_now = self.area_index(pos)
+        progress = self.route.project(pos)
+        cfg = self.cfg.reward
+        terms = {t: np.zeros(self.n) for t in R.TERMS}
+        for i in range(self.n):
+            terms["collision"][i] = R.collision_reward(bool(collision[i]), cfg)
+            terms["area"][i], self.best_area[i] = R.area_reward(int(area_now[i]), int(self.best_area[i]), cfg)
+            terms["goal"][i] = R.goal_reward(bool(goal[i]), cfg)
+            terms["motivation"][i] = R.motivation_reward(self.progress_m[i], progress[i], cfg)
+        self.progress_m[:] = progress
+        reward = sum(terms[t] for t in R.TERMS)
+        self.ep_len += 1
+        self.ep_return += reward
+        self.ep_path_m += res.path_m
+        for t in R.TERMS:
+            self.ep_terms[t] += terms[t]
+        terminated = crash | goal | (collision & self.cfg.terminate_on_collision)
+        truncated = (self.ep_len >= self.max_steps) & ~terminated
+        return StepOut(reward, terminated, truncated, terms, collision, crash, goal & ~crash,
+                       np.asarray(det.min_distance_m, dtype=np.float64))
+
+    def observation(self, i: int | slice | None = None) -> dict[str, np.ndarray]:
+        """Observation dict from the last render, for env ``i`` (or the whole batch)."""
+        f = self.frame
+        sel = slice(None) if i is None else i
+        out = {}
+        if self.cfg.obs_mode in ("rgb", "rgbd"):
+            out["rgb"] = f.rgb[sel]
+        if self.cfg.obs_mode in ("depth", "rgbd"):
+            out["depth"] = f.depth_m[sel][..., None]
+        return out

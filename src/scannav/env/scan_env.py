@@ -1,0 +1,177 @@
+"""The SCAN Gymnasium environment (paper §3, §3.1, §4, §6)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..world.course import Course
+from ..world.course_yaml import load_course
+from . import rewards as R
+from .config import EnvConfig
+from .core import StepOut, TaskBatch
+from .starts import CSSTable, StartState
+
+
+def make_spaces(cfg: EnvConfig) -> tuple[spaces.Dict, spaces.Box]:
+    """Observation and action spaces for a config (shared with the vector env)."""
+    cam = cfg.world.camera
+    h, w = cam.height_px, cam.width_px
+    obs = {}
+    if cfg.obs_mode in ("rgb", "rgbd"):
+        obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+    if cfg.obs_mode in ("depth", "rgbd"):
+        obs["depth"] = spaces.Box(0.0, np.float32(cam.max_range_m), (h, w, 1), np.float32)
+    return spaces.Dict(obs), spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+
+def resolve_course(course: str | Course) -> Course:
+    """A Course, or the name/path of one to load."""
+    return course if isinstance(course, Course) else load_course(course)
+
+
+def step_info(task: TaskBatch, out: StepOut, i: int) -> dict[str, Any]:
+    """The per-step ``info`` dict of env ``i`` (documented in :class:`ScanNavEnv`)."""
+    info: dict[str, Any] = {f"reward/{t}": float(out.terms[t][i]) for t in R.TERMS}
+    info.update(
+        collision=bool(out.collision[i]),
+        crash=bool(out.crash[i]),
+        success=bool(out.success[i]),
+        obstacle_distance_m=float(out.obstacle_distance_m[i]),
+    )
+    info.update(reset_info(task, i))
+    return info
+
+
+def reset_info(task: TaskBatch, i: int) -> dict[str, Any]:
+    """Pose and episode bookkeeping of env ``i``."""
+    st = task.starts[i]
+    return {
+        "pos_world_m": task.world.pos_world_m[i].copy(),
+        "yaw_rad": float(task.world.yaw_rad[i]),
+        "area": int(task.best_area[i]),
+        "progress_m": float(task.progress_m[i]),
+        "start_kind": st.kind if st is not None else "D",
+        "start_subset": st.subset if st is not None else -1,
+        "episode_return": float(task.ep_return[i]),
+        "episode_length": int(task.ep_len[i]),
+        "path_length_m": float(task.ep_path_m[i]),
+    }
+
+
+class ScanNavEnv(gym.Env):
+    """SCAN: fly a quadrotor through an obstacle course from onboard RGB-D images.
+
+    ## Description
+    The high-level controller of the paper (Olaz et al., SCAN): each action
+    becomes the next waypoint for a low-level tracking controller, which flies
+    there under speed, acceleration and yaw-rate limits in the embedded world
+    (swept collision, moving walls and nets). The task is to reach the goal
+    (a red "H" sign) at the end of the course while avoiding obstacles.
+
+    ## Action Space
+    ``Box(-1, 1, (3,), float32)``: (gas, rotation, elevation). Gas maps to a
+    forward step of ``[min_forward_step_m, max_forward_step_m]`` along the new
+    heading, rotation to a yaw change of ``±max_yaw_step_rad`` (positive = left),
+    elevation to ``±max_climb_step_m`` (positive = up). Out-of-range values are
+    clipped; NaN/inf or a wrong shape raise ``ValueError`` and change nothing.
+
+    ## Observation Space
+    ``Dict`` with, depending on ``obs_mode``, ``rgb``: ``Box(0, 255, (H, W, 3), uint8)``
+    and/or ``depth``: ``Box(0, max_range_m, (H, W, 1), float32)`` z-depth in
+    metres (no return reads ``max_range_m``). 64x64 by default (paper §3).
+
+    ## Rewards
+    The sum of four named terms, each reported as ``info["reward/<term>"]``
+    (see :mod:`scannav.env.rewards`): collision (-1 on an onboard-detected
+    collision), area (+1 on first entering each next area), goal (+5 on
+    reaching the goal region) and motivation (``0.1`` per metre of progress
+    along the course route, negative when regressing).
+
+    ## Starting State
+    ``start.mode``: ``"D"`` the course start; ``"RSP"`` a random collision-free
+    pose along the course; ``"CSS"`` alternating RSP and the route subset of
+    minimum CSS value (paper §3.1). Movers are re-drawn along their paths.
+
+    ## Episode End
+    ``terminated`` on an onboard collision (obstacle distance below
+    ``detector.threshold_m``, from RANSAC-filtered depth points, paper §3), a
+    ground-truth crash (contact or leaving the bounds) or reaching the goal.
+    ``truncated`` only at the step limit.
+
+    ## Info
+    ``reward/<term>``, ``collision`` (onboard), ``crash`` (ground truth),
+    ``success``, ``obstacle_distance_m``, ``pos_world_m``, ``yaw_rad``,
+    ``area``, ``progress_m``, ``start_kind``, ``start_subset``,
+    ``episode_return``, ``episode_length``, ``path_length_m``.
+
+    ## Arguments
+    ``course``: name of a shipped course ("static", "dynamic", "unknown",
+    "tiny", "corridor"), a YAML path or a ``Course``. ``obs_mode``: "depth",
+    "rgb" or "rgbd". ``config``: an :class:`EnvConfig` (``obs_mode`` overrides
+    its field). ``css_table``: a :class:`CSSTable` to share CSS statistics
+    between envs. ``render_mode``: "rgb_array" for a top-down view.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, course: str | Course = "static", obs_mode: str | None = None,
+                 config: EnvConfig | None = None, css_table: CSSTable | None = None,
+                 render_mode: str | None = None):
+        cfg = config or EnvConfig()
+        if obs_mode is not None:
+            cfg = replace(cfg, obs_mode=obs_mode)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.cfg = cfg
+        self.course = resolve_course(course)
+        self.task = TaskBatch(self.course, cfg, 1, css_table)
+        self.observation_space, self.action_space = make_spaces(cfg)
+        self.render_mode = render_mode
+        self._path: list[np.ndarray] = []
+        self._topview = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.task.seed(0, seed)
+        start = None
+        if options:
+            unknown = set(options) - {"start_pos_world_m", "start_yaw_rad"}
+            if unknown:
+                raise ValueError(f"reset options: unknown keys {sorted(unknown)}")
+            if "start_pos_world_m" in options:
+                pos = np.asarray(options["start_pos_world_m"], dtype=np.float64)
+                if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+                    raise ValueError(f"reset options: start_pos_world_m must be 3 finite numbers, got {pos!r}")
+                start = StartState(pos, float(options.get("start_yaw_rad", self.course.start.yaw_rad)), "D", -1)
+        self.task.reset(0, start)
+        self.task.render()
+        self._path = [self.task.world.pos_world_m[0].copy()]
+        return self.task.observation(0), reset_info(self.task, 0)
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (3,):
+            raise ValueError(f"action must have shape (3,), got {a.shape}")
+        out = self.task.step(a[None])
+        info = step_info(self.task, out, 0)
+        self._path.append(self.task.world.pos_world_m[0].copy())
+        terminated, truncated = bool(out.terminated[0]), bool(out.truncated[0])
+        if terminated or truncated:
+            self.task.end_episode(0)
+        return self.task.observation(0), float(out.reward[0]), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from ..eval.topview import TopView
+
+        if self._topview is None:
+            self._topview = TopView(self.course)
+        w = self.task.world
+        return self._topview.draw(np.array(self._path), w.pos_world_m[0], float(w.yaw_rad[0]), w.mover_offsets_m()[0])

@@ -1,0 +1,119 @@
+"""A native Gymnasium vector env: N SCAN episodes in one process, one batched kernel call per step.
+
+Gymnasium's Sync/Async vector envs step N copies of a single env; with 2
+cores, process-level parallelism only adds IPC. Here the N worlds are one
+:class:`~scannav.env.core.TaskBatch`, so the flight sweep, the ray caster and
+the detector each run once per step for all N (and numba spreads them over
+the cores).
+
+Autoreset follows ``AutoresetMode.SAME_STEP``: when env i ends, the returned
+observation is already the first observation of its next episode, and the
+final observation and info are in ``info["final_obs"]`` / ``info["final_info"]``
+(masked by ``info["_final_obs"]``). The CSS table is shared by all N envs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..world.course import Course
+from . import rewards as R
+from .config import EnvConfig
+from .core import TaskBatch
+from .scan_env import make_spaces, resolve_course
+from .starts import CSSTable
+
+
+class ScanNavVectorEnv(VectorEnv):
+    """N SCAN envs stepped as one batch (see module doc). Arguments as :class:`ScanNavEnv` plus ``num_envs``."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, course: str | Course = "static", num_envs: int = 16, obs_mode: str | None = None,
+                 config: EnvConfig | None = None, css_table: CSSTable | None = None):
+        cfg = config or EnvConfig()
+        if obs_mode is not None:
+            cfg = replace(cfg, obs_mode=obs_mode)
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.cfg = cfg
+        self.course = resolve_course(course)
+        self.num_envs = num_envs
+        self.task = TaskBatch(self.course, cfg, num_envs, css_table)
+        self.single_observation_space, self.single_action_space = make_spaces(cfg)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+
+    @property
+    def css_table(self) -> CSSTable:
+        """The CSS statistics shared by the N envs."""
+        return self.task.css_table
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        if options:
+            raise ValueError(f"ScanNavVectorEnv.reset takes no options, got {sorted(options)}")
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset: expected {self.num_envs} seeds, got {len(seeds)}")
+            for i, s in enumerate(seeds):
+                self.task.seed(i, s)
+        for i in range(self.num_envs):
+            self.task.reset(i)
+        self.task.render()
+        return self._obs(), self._pose_info()
+
+    def step(self, actions):
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")
+        out = self.task.step(a)
+        n = self.num_envs
+        info: dict[str, Any] = {f"reward/{t}": out.terms[t].copy() for t in R.TERMS}
+        info.update(collision=out.collision.copy(), crash=out.crash.copy(), success=out.success.copy(),
+                    obstacle_distance_m=out.obstacle_distance_m.copy())
+        done = out.terminated | out.truncated
+        if done.any():
+            obs_before = self._obs()
+            ep_info = self._episode_info()
+            final_obs = {k: v.copy() for k, v in obs_before.items()}
+            final_info = {k: v.copy() for k, v in ep_info.items()}
+            final_info.update({k: v for k, v in info.items()})
+            done_idx = np.flatnonzero(done)
+            for i in done_idx:
+                self.task.end_episode(i)
+                self.task.reset(i)
+            self.task.render()
+            info["final_obs"] = final_obs
+            info["final_info"] = final_info
+            info["_final_obs"] = done.copy()
+            info["_final_info"] = done.copy()
+        info.update(self._pose_info())
+        assert len(done) == n
+        return self._obs(), out.reward.astype(np.float64), out.terminated.copy(), out.truncated.copy(), info
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        return {k: np.ascontiguousarray(v) for k, v in self.task.observation().items()}
+
+    def _episode_info(self) -> dict[str, np.ndarray]:
+        t = self.task
+        info = {
+            "episode_return": t.ep_return.copy(),
+            "episode_length": t.ep_len.copy(),
+            "path_length_m": t.ep_path_m.copy(),
+            "start_kind": np.array([s.kind if s else "D" for s in t.starts]),
+            "start_subset": np.array([s.subset if s else -1 for s in t.starts]),
+        }
+        for term in R.TERMS:
+            info[f"episode_reward/{term}"] = t.ep_terms[term].copy()
+        return info
+
+    def _pose_info(self) -> dict[str, np.ndarray]:
+        t = self.task
+        return {"pos_world_m": t.world.pos_world_m.copy(), "yaw_rad": t.world.yaw_rad.copy(),
+                "area": t.best_area.copy(), "progress_m": t.progress_m.copy()}
