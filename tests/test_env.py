@@ -26,13 +26,21 @@ def test_gymnasium_check_env(env_id, obs_mode):
     assert set(env.observation_space.spaces) == {"depth": {"depth"}, "rgb": {"rgb"}, "rgbd": {"rgb", "depth"}}[obs_mode]
 
 
-@pytest.mark.parametrize("obs_mode", ["depth", "rgbd"])
-def test_sb3_check_env(obs_mode):
+@pytest.mark.parametrize("env_id", sorted(scannav.COURSE_IDS))
+@pytest.mark.parametrize("obs_mode", ["depth", "rgb", "rgbd"])
+def test_sb3_check_env(env_id, obs_mode):
+    """SB3's checker passes. Its only remarks allowed are its image heuristics for key 'depth'
+    (any 3-D Box "seems to be an image" that should be uint8 in [0, 255]): depth is deliberately
+    float32 metres (H, W, 1), as the issue and ROS' 32FC1 specify. Anything else fails."""
     from stable_baselines3.common.env_checker import check_env
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(ScanNavEnv("tiny", obs_mode=obs_mode), warn=True)
+    env = gym.make(env_id, obs_mode=obs_mode, disable_env_checker=True).unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, warn=True)
+    other = [str(w.message) for w in caught
+             if not ("depth is an image" in str(w.message) and ("float32" in str(w.message) or "[0, 255]" in str(w.message)))]
+    assert other == []
 
 
 def _rollout(env, seed, n=200):

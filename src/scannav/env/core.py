@@ -89,6 +89,7 @@ class TaskBatch:
     def seed(self, i: int, seed: int | None) -> None:
         """Re-seed env ``i``'s generator (Gymnasium's reset(seed=...))."""
         self.rngs[i] = np.random.default_rng(seed)
+        self.samplers[i].restart_schedule()
 
     def reset(self, i: int, start: StartState | None = None) -> None:
         """Start a new episode in env ``i`` from ``start`` or a sampled start state."""
@@ -126,7 +127,7 @@ class TaskBatch:
         """Advance all envs one high-level action; the caller resets finished envs."""
         res = self.world.step(actions)  # validates actions; raises before changing anything
         frame = self.render()
-        det = self.detector.detect_batch(frame.depth_m, self.world.rot_world_body)
+        det = self.detector.detect_batch(frame.depth_m, self.world.rot_world_body, rng=self.rngs[0])
         pos = self.world.pos_world_m
         crash = res.crashed | res.out_of_bounds
         collision = np.asarray(det.collision, dtype=bool)

@@ -160,6 +160,10 @@ class StartSampler:
         self._s_max = max(self.route.length_m - cfg.end_margin_m, 0.0)
         self._next_css = False  # CSS alternates: RSP first, then the worst subset, ...
 
+    def restart_schedule(self) -> None:
+        """Restart the RSP/CSS alternation (on a seeded reset, so equal seeds give equal starts)."""
+        self._next_css = False
+
     def subset_of(self, s_m: float) -> int:
         """CSS subset index of route arc length ``s_m``."""
         width = max(self._s_max, 1e-9) / self.cfg.n_subsets
