@@ -81,7 +81,7 @@ class FlightConfig:
     """Maximum yaw rate, rad/s."""
     drone_radius_m: float = 0.33
     """Radius of the drone's collision sphere, metres (an AscTec Pelican is about 0.65 m across)."""
-    min_altitude_m: float = 0.3
+    min_altitude_m: float = 0.45
     """Waypoint z is clamped to at least this world height, metres (the top is clamped to the course bounds minus the drone radius)."""
 
     def __post_init__(self) -> None:

@@ -114,6 +114,45 @@ class TaskBatch:
         if self.starts[i] is not None:
             self.samplers[i].episode_done(self.starts[i], float(self.ep_return[i]))
 
+    # -- checkpointing -------------------------------------------------------------
+    _WORLD_ARRAYS = ("pos_world_m", "vel_world_mps", "acc_world_mps2", "yaw_rad", "rot_world_body",
+                     "mover_s_m", "mover_dir", "action_count")
+    _TASK_ARRAYS = ("progress_m", "best_area", "ep_return", "ep_len", "ep_path_m")
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue every episode bit-identically (plain types and numpy arrays)."""
+        starts = [None if st is None else {"pos": st.pos_world_m.copy(), "yaw": st.yaw_rad, "kind": st.kind,
+                                           "subset": st.subset} for st in self.starts]
+        return {
+            "n": self.n,
+            "world": {k: getattr(self.world, k).copy() for k in self._WORLD_ARRAYS},
+            "task": {k: getattr(self, k).copy() for k in self._TASK_ARRAYS},
+            "ep_terms": {t: v.copy() for t, v in self.ep_terms.items()},
+            "rngs": [r.bit_generator.state for r in self.rngs],
+            "starts": starts,
+            "next_css": [sm._next_css for sm in self.samplers],
+            "css": self.css_table.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` output (same course and batch size), then re-render."""
+        if int(state["n"]) != self.n:
+            raise ValueError(f"env state is for {state['n']} envs, this batch has {self.n}")
+        for k in self._WORLD_ARRAYS:
+            getattr(self.world, k)[...] = np.asarray(state["world"][k])
+        for k in self._TASK_ARRAYS:
+            getattr(self, k)[...] = np.asarray(state["task"][k])
+        for t in R.TERMS:
+            self.ep_terms[t][...] = np.asarray(state["ep_terms"][t])
+        for r, st in zip(self.rngs, state["rngs"]):
+            r.bit_generator.state = st
+        self.starts = [None if st is None else StartState(np.asarray(st["pos"], dtype=np.float64), float(st["yaw"]),
+                                                          str(st["kind"]), int(st["subset"])) for st in state["starts"]]
+        for sm, flag in zip(self.samplers, state["next_css"]):
+            sm._next_css = bool(flag)
+        self.css_table.load_state_dict(state["css"])
+        self.render()
+
     # -- stepping ----------------------------------------------------------------
     def render(self, with_ids: bool = False):
         """Render every env's onboard camera; applies the optional noise model."""

@@ -97,6 +97,14 @@ class ScanNavVectorEnv(VectorEnv):
         assert len(done) == n
         return self._obs(), out.reward.astype(np.float64), out.terminated.copy(), out.truncated.copy(), info
 
+    def state_dict(self) -> dict:
+        """The full state of all N episodes and the CSS table (for bit-identical resume)."""
+        return self.task.state_dict()
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` output."""
+        self.task.load_state_dict(state)
+
     def _obs(self) -> dict[str, np.ndarray]:
         return {k: np.ascontiguousarray(v) for k, v in self.task.observation().items()}
 

@@ -1,0 +1,145 @@
+"""``scannav train``: train SCAN with PPO on a course (paper §3, Algorithm 1).
+
+A run folder ``<runs-dir>/<name>/`` holds config.json, TensorBoard events,
+episodes.csv and atomic checkpoints (see :mod:`scannav.runs`). Checkpoints
+carry the full env state (every drone, mover, RNG and the CSS table), so
+``--resume`` continues bit-identically. Ctrl-C or SIGTERM saves a checkpoint
+and exits cleanly.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from .configio import config_from_dict, config_to_dict
+
+
+def register(sub) -> None:
+    """Add the ``train`` sub-command to the CLI."""
+    t = sub.add_parser("train", help="train SCAN with PPO (paper §3)", description=__doc__,
+                       formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    t.add_argument("--course", default="static",
+                   help="course to train on: static, dynamic, unknown, tiny, corridor or a YAML path (default: static)")
+    t.add_argument("--obs", default="rgbd", choices=["depth", "rgb", "rgbd"], help="observation mode (default: rgbd)")
+    t.add_argument("--total-steps", type=int, default=1_000_000, help="env steps over all envs (default: 1e6)")
+    t.add_argument("--envs", type=int, default=16, help="parallel envs in the native vector env (default: 16)")
+    t.add_argument("--seed", type=int, default=0, help="seed of every generator (default: 0)")
+    t.add_argument("--name", default=None, help="run name (default: <course>-<obs>-s<seed>)")
+    t.add_argument("--runs-dir", default="runs", help="folder holding run folders (default: runs)")
+    t.add_argument("--resume", action="store_true", help="continue the run <runs-dir>/<name> from its newest checkpoint")
+    t.add_argument("--start", default="CSS", choices=["D", "RSP", "CSS"],
+                   help="start states: D (course start), RSP, CSS (RSP alternating with the worst subset; default)")
+    t.add_argument("--rollout", default="horizon", choices=["horizon", "episode"],
+                   help="horizon: T steps per env per update (default); episode: update at the end of each episode (paper)")
+    t.add_argument("--horizon", type=int, default=128, help="T, steps per env per update in horizon mode (default: 128)")
+    t.add_argument("--epochs", type=int, default=4, help="PPO epochs per update (default: 4)")
+    t.add_argument("--minibatches", type=int, default=4, help="minibatches per epoch (default: 4)")
+    t.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate (default: 3e-4)")
+    t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
+    t.add_argument("--gae-lambda", type=float, default=0.95, help="GAE λ (default: 0.95)")
+    t.add_argument("--clip", type=float, default=0.2, help="clip ε of the surrogate (default: 0.2, paper)")
+    t.add_argument("--kl-target", type=float, default=0.01, help="d_targ of the adaptive KL penalty (default: 0.01)")
+    t.add_argument("--ent-coef", type=float, default=1e-3, help="c2, entropy bonus weight (default: 1e-3)")
+    t.add_argument("--vf-coef", type=float, default=0.5, help="c1, value loss weight (default: 0.5)")
+    t.add_argument("--checkpoint-every", type=int, default=10, help="checkpoint every K updates (default: 10)")
+    t.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+    t.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: from the route length)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar (log lines instead)")
+    t.set_defaults(func=cmd_train)
+
+
+def build_train_config(args):
+    """TrainConfig from the CLI arguments."""
+    from .agent.config import PPOConfig, TrainConfig
+
+    ppo = PPOConfig(rollout_mode=args.rollout, horizon_steps=args.horizon, update_epochs=args.epochs,
+                    num_minibatches=args.minibatches, learning_rate=args.lr, gamma=args.gamma,
+                    gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
+                    ent_coef=args.ent_coef, vf_coef=args.vf_coef)
+    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, torch_threads=args.threads,
+                       checkpoint_every_updates=args.checkpoint_every, ppo=ppo)
+
+
+def make_envs(course: str, env_cfg, num_envs: int):
+    """The native vector env, and the hooks that put its full state into checkpoints."""
+    from .env.vector_env import ScanNavVectorEnv
+
+    venv = ScanNavVectorEnv(course, num_envs=num_envs, config=env_cfg)
+
+    def load(extra: dict) -> bool:
+        if "env_state" not in extra:
+            return False
+        venv.load_state_dict(extra["env_state"])
+        return True
+
+    return venv, (lambda: {"env_state": venv.state_dict()}), load
+
+
+def cmd_train(args) -> int:
+    from .agent.trainer import Trainer
+    from .env.config import EnvConfig
+    from .env.starts import StartConfig
+    from . import runs
+
+    name = args.name or f"{Path(args.course).stem}-{args.obs}-s{args.seed}"
+    run_dir = Path(args.runs_dir) / name
+    if args.resume:
+        if not runs.list_checkpoints(run_dir):
+            raise ValueError(f"--resume: no checkpoint in {run_dir}")
+        cfg = runs.read_run_config(run_dir)
+        env_cfg = config_from_dict(EnvConfig, cfg["env"], where=f"{run_dir}/config.json: env")
+        venv, save_fn, load_fn = make_envs(cfg["course"], env_cfg, int(cfg["num_envs"]))
+        trainer = Trainer.resume(venv, run_dir, total_env_steps=args.total_steps,
+                                 extra_state_fn=save_fn, load_extra_state_fn=load_fn)
+    else:
+        if runs.list_checkpoints(run_dir):
+            raise ValueError(f"run {run_dir} already exists; pass --resume to continue it or choose another --name")
+        env_cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start))
+        train_cfg = build_train_config(args)
+        venv, save_fn, load_fn = make_envs(args.course, env_cfg, args.envs)
+        trainer = Trainer(venv, train_cfg, run_dir,
+                          run_config={"course": args.course, "num_envs": args.envs, "env": config_to_dict(env_cfg)},
+                          extra_state_fn=save_fn, load_extra_state_fn=load_fn)
+    return _train_loop(trainer, run_dir, no_progress=args.no_progress)
+
+
+_SHOWN = ("charts/steps_per_s", "episode/return", "episode/success")
+"""Metrics shown on the progress bar (names as the trainer logs them)."""
+
+
+def _train_loop(trainer, run_dir: Path, no_progress: bool) -> int:
+    from tqdm import tqdm
+
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True  # finish the current update, then checkpoint and exit
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    total = trainer.config.total_env_steps
+    bar = tqdm(total=total, initial=trainer.global_step, unit="step", disable=no_progress, dynamic_ncols=True)
+    t0, last = time.perf_counter(), trainer.global_step
+    metrics: dict = {}
+    try:
+        while trainer.global_step < total and not stop["flag"]:
+            if not trainer.train(num_updates=1, callback=metrics.update):
+                break
+            bar.update(trainer.global_step - last)
+            last = trainer.global_step
+            post = {k.split("/")[-1]: f"{v:.3g}" for k, v in metrics.items() if k in _SHOWN}
+            bar.set_postfix(post, refresh=False)
+            if no_progress and trainer.update % 10 == 0:
+                print(f"update {trainer.update} step {trainer.global_step}/{total} {post}", flush=True)
+    finally:
+        bar.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+        ck = trainer.save_checkpoint()
+        trainer.close()
+    wall = time.perf_counter() - t0
+    why = "interrupted" if stop["flag"] else "finished"
+    print(f"{why}: {trainer.global_step} steps, {wall:.0f} s; checkpoint {ck}; run folder {run_dir.resolve()}")
+    return 0

@@ -1,0 +1,147 @@
+"""Camera noise models for sim-to-real transfer (paper §6.2).
+
+The paper names RGB-D noise as the main obstacle to flying a simulator-trained
+SCAN on a real drone, and proposes adding artificial noise to the simulated
+camera. :func:`apply_noise` corrupts a batch of rendered frames:
+
+Depth (z-depth, metres, float32), in this order:
+
+1. Gaussian noise with a standard deviation growing with distance,
+   ``sigma(z) = depth_sigma_base_m + depth_sigma_quad_per_m * z**2``; the
+   defaults approximate the Kinect axial noise model of Nguyen, Izadi and
+   Lovell (3DIMPVT 2012), ``0.0012 + 0.0019 (z - 0.4)^2`` m, without the offset.
+2. Quantisation: optionally in disparity (a structured-light / stereo sensor
+   measures disparity ``f b / z`` in sub-pixel steps, so the depth step grows
+   as ``z^2``), then to a uniform ``depth_quant_step_m`` (e.g. 1 mm, the
+   resolution of a 16-bit millimetre depth image).
+3. Clipping to ``[0, max_range_m]``.
+4. Dropout: each pixel independently, with probability ``depth_dropout_prob``,
+   reads **0** (invalid), as OpenNI / RealSense drivers report missing depth.
+   The onboard detector (:mod:`scannav.perception.obstacles`) ignores 0.
+
+Pixels that read exactly ``max_range_m`` (no return) get no noise: there was no
+measurement to corrupt. They can still drop out to 0. Input pixels that
+already read 0 stay 0.
+
+RGB (uint8): a per-frame brightness gain ``1 + U(-j, j)`` (auto-exposure
+changes), then per-channel Gaussian noise of ``rgb_noise_std`` levels, rounded
+and clipped to [0, 255].
+
+Off by default (``enabled=False``): the frames come back unchanged (as copies).
+Randomness only through the passed ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["NoiseConfig", "apply_noise"]
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """RGB-D sensor noise (paper §6.2). All off unless ``enabled``."""
+
+    enabled: bool = False
+    """Apply the noise at all; False returns the frames unchanged."""
+    depth_sigma_base_m: float = 0.0012
+    """Constant part of the depth noise standard deviation, m."""
+    depth_sigma_quad_per_m: float = 0.0019
+    """Distance-growing part: sigma = depth_sigma_base_m + this * z^2 (z in m), per metre."""
+    depth_dropout_prob: float = 0.01
+    """Probability that a depth pixel is missing; missing pixels read 0."""
+    depth_quant_step_m: float = 0.001
+    """Uniform depth quantisation step, m (0 disables)."""
+    disparity_fb_px_m: float = 0.0
+    """Focal length (px) times baseline (m) for disparity quantisation (0 disables; a Kinect v1 is about 580 * 0.075 = 43.5)."""
+    disparity_subpixel: float = 0.125
+    """Disparity quantisation step, pixels (Kinect v1: 1/8)."""
+    rgb_noise_std: float = 3.0
+    """Per-pixel, per-channel Gaussian RGB noise, in uint8 levels."""
+    rgb_brightness_jitter: float = 0.1
+    """Per-frame brightness gain drawn uniformly from [1 - j, 1 + j]."""
+
+    def __post_init__(self) -> None:
+        for name in ("depth_sigma_base_m", "depth_sigma_quad_per_m", "depth_quant_step_m",
+                     "disparity_fb_px_m", "rgb_noise_std"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"NoiseConfig.{name} must be finite and >= 0, got {v}")
+        if not 0.0 <= self.depth_dropout_prob <= 1.0:
+            raise ValueError(f"NoiseConfig.depth_dropout_prob must be in [0, 1], got {self.depth_dropout_prob}")
+        if not (math.isfinite(self.disparity_subpixel) and self.disparity_subpixel > 0):
+            raise ValueError(f"NoiseConfig.disparity_subpixel must be > 0, got {self.disparity_subpixel}")
+        if not 0.0 <= self.rgb_brightness_jitter < 1.0:
+            raise ValueError(f"NoiseConfig.rgb_brightness_jitter must be in [0, 1), got {self.rgb_brightness_jitter}")
+
+
+def _check(depth_m, rgb, cfg, rng, max_range_m) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(cfg, NoiseConfig):
+        raise ValueError(f"cfg must be a NoiseConfig, got {type(cfg).__name__}")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if not (math.isfinite(max_range_m) and max_range_m > 0):
+        raise ValueError(f"max_range_m must be finite and > 0, got {max_range_m}")
+    d = np.asarray(depth_m)
+    c = np.asarray(rgb)
+    if d.ndim != 3:
+        raise ValueError(f"depth_m must have shape (B, H, W), got {d.shape}")
+    if c.shape != d.shape + (3,):
+        raise ValueError(f"rgb must have shape {d.shape + (3,)} to match depth_m, got {c.shape}")
+    if not np.issubdtype(d.dtype, np.floating):
+        raise ValueError(f"depth_m must be a float array of metres, got dtype {d.dtype}")
+    if c.dtype != np.uint8:
+        raise ValueError(f"rgb must be uint8, got dtype {c.dtype}")
+    if not np.isfinite(d).all():
+        raise ValueError("depth_m contains NaN or inf")
+    return d, c
+
+
+def apply_noise(depth_m: np.ndarray, rgb: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator,
+                *, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Corrupt a batch of frames; returns new ``(depth_m, rgb)`` arrays.
+
+    ``depth_m`` (B, H, W) float z-depth, m, where ``max_range_m`` means no
+    return (pass ``CameraConfig.max_range_m``); ``rgb`` (B, H, W, 3) uint8.
+    Output depth is float32 in [0, max_range_m] (0 = dropout), rgb uint8.
+    """
+    d, c = _check(depth_m, rgb, cfg, rng, max_range_m)
+    depth = d.astype(np.float32, copy=True)
+    out_rgb = c.copy()
+    if not cfg.enabled:
+        return depth, out_rgb
+
+    # Depth: noise and quantisation only where there was a return (input 0 is
+    # already a dropout, max range is no return).
+    ret = (depth > 0) & (depth < np.float32(max_range_m * (1 - 1e-6)))
+    z = depth[ret].astype(np.float64)
+    if cfg.depth_sigma_base_m > 0 or cfg.depth_sigma_quad_per_m > 0:
+        sigma = cfg.depth_sigma_base_m + cfg.depth_sigma_quad_per_m * z * z
+        z = z + sigma * rng.standard_normal(z.shape)
+    if cfg.disparity_fb_px_m > 0:
+        # Disparity f*b/z quantised to sub-pixel steps; zero disparity = out of range.
+        disp = cfg.disparity_fb_px_m / np.maximum(z, 1e-6)
+        disp_q = np.round(disp / cfg.disparity_subpixel) * cfg.disparity_subpixel
+        with np.errstate(divide="ignore"):
+            z = np.where(disp_q > 0, cfg.disparity_fb_px_m / disp_q, max_range_m)
+    if cfg.depth_quant_step_m > 0:
+        z = np.round(z / cfg.depth_quant_step_m) * cfg.depth_quant_step_m
+    depth[ret] = np.clip(z, 0.0, max_range_m)
+    if cfg.depth_dropout_prob > 0:
+        depth[rng.random(depth.shape) < cfg.depth_dropout_prob] = 0.0
+
+    # RGB: per-frame gain, then per-pixel noise.
+    if cfg.rgb_brightness_jitter > 0 or cfg.rgb_noise_std > 0:
+        nb = c.shape[0]
+        img = c.astype(np.float32)
+        if cfg.rgb_brightness_jitter > 0:
+            j = cfg.rgb_brightness_jitter
+            gain = 1.0 + rng.uniform(-j, j, size=nb).astype(np.float32)
+            img *= gain[:, None, None, None]
+        if cfg.rgb_noise_std > 0:
+            img += np.float32(cfg.rgb_noise_std) * rng.standard_normal(img.shape, dtype=np.float32)
+        out_rgb = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    return depth, out_rgb
