@@ -1,0 +1,343 @@
+"""Load a trained SCAN policy for evaluation, videos, the demo and ROS (paper §3, §5).
+
+``load_policy(path)`` accepts a run folder (its newest checkpoint), a checkpoint
+file (``torch.load(weights_only=True)`` through :func:`scannav.runs.load_checkpoint`)
+or, once :mod:`scannav.agent.export` exists, an ``.onnx`` file. The returned
+:class:`LoadedPolicy` knows which observation it was trained on (keys, image
+size, depth range) and refuses an env that gives something else
+(:meth:`LoadedPolicy.check_compatible`), so a depth-only policy is never fed
+RGB-D frames and a 64x64 policy is never fed 32x32 ones.
+
+Where the observation description comes from, in order:
+
+1. ``run_config["observation_space"]`` as written by :func:`describe_observation_space`
+   (exact: keys, H, W, depth range);
+2. ``run_config["env"]`` holding an env config dict (``obs_mode``, ``world.camera``);
+3. the network weights themselves: the first convolution's input channels give the
+   keys (1 = depth, 3 = rgb, 4 = rgbd), the depth-scale buffer gives the range and
+   the fully connected layer's width gives the number of feature cells after the
+   two stride-2 convolutions (the image size up to that stride).
+
+Actions: deterministic = the Gaussian mean; stochastic = mean + std * noise with the
+noise drawn from a passed ``numpy.random.Generator``. Both are clipped to [-1, 1].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from .. import runs
+from ..runs import CheckpointError
+from .config import NetworkConfig, TrainConfig
+from .networks import OBS_KEYS, ActorCritic, obs_to_torch
+
+PolicyFn = Callable[[dict, dict], np.ndarray]
+"""(observation, info) -> action (3,), the type :func:`scannav.eval.episodes.fly_episode` flies."""
+
+ACTION_DIM = 3
+_CHANNELS_TO_KEYS = {1: ("depth",), 3: ("rgb",), 4: ("rgb", "depth")}
+
+
+def _conv_out(n: int, k: int, s: int, p: int) -> int:
+    return (n + 2 * p - k) // s + 1
+
+
+def trunk_cells(height_px: int, width_px: int) -> int:
+    """Spatial cells after the trunk's conv 5x5/2 (pad 2) and conv 3x3/2 (pad 1), as in networks.ConvTrunk."""
+    h = _conv_out(_conv_out(height_px, 5, 2, 2), 3, 2, 1)
+    w = _conv_out(_conv_out(width_px, 5, 2, 2), 3, 2, 1)
+    return h * w
+
+
+@dataclass(frozen=True)
+class ObsSpec:
+    """What a policy was trained to see."""
+
+    keys: tuple[str, ...]
+    """Observation keys in network order ("rgb" before "depth")."""
+    height_px: int | None
+    """Image height; None when only the trunk's feature cells are known (weights-only checkpoints)."""
+    width_px: int | None
+    """Image width; None like ``height_px``."""
+    cells: int
+    """Spatial feature cells after the convolutional trunk (always known)."""
+    max_range_m: float | None
+    """Depth range of the camera the policy saw (None for an RGB-only policy)."""
+
+    @property
+    def obs_mode(self) -> str:
+        """The env ``obs_mode`` giving these keys."""
+        return {("depth",): "depth", ("rgb",): "rgb", ("rgb", "depth"): "rgbd"}[self.keys]
+
+    def space(self) -> spaces.Dict:
+        """An observation space matching the spec (the exact size, or one with the same feature cells)."""
+        h, w = self.height_px, self.width_px
+        if h is None or w is None:
+            # Any size with the same trunk output fits the weights; pick a square-ish one.
+            side = max(d for d in range(1, int(math.isqrt(self.cells)) + 1) if self.cells % d == 0)
+            h, w = 4 * side, 4 * (self.cells // side)
+        sp: dict[str, spaces.Box] = {}
+        if "rgb" in self.keys:
+            sp["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+        if "depth" in self.keys:
+            sp["depth"] = spaces.Box(0.0, np.float32(self.max_range_m or 1.0), (h, w, 1), np.float32)
+        return spaces.Dict(sp)
+
+    def describe(self) -> str:
+        """Human-readable summary, e.g. "depth 64x64 (range 10 m)"."""
+        size = f"{self.height_px}x{self.width_px}" if self.height_px else f"{self.cells} feature cells"
+        rng = f" (range {self.max_range_m:g} m)" if self.max_range_m else ""
+        return f"{'+'.join(self.keys)} {size}{rng}"
+
+
+def describe_observation_space(observation_space: spaces.Dict) -> dict[str, Any]:
+    """JSON-able description for ``run_config["observation_space"]`` (read back exactly by :func:`load_policy`)."""
+    spec = spec_from_space(observation_space)
+    return {"keys": list(spec.keys), "height_px": spec.height_px, "width_px": spec.width_px,
+            "max_range_m": spec.max_range_m}
+
+
+def spec_from_space(observation_space: spaces.Dict) -> ObsSpec:
+    """The :class:`ObsSpec` of an env observation space."""
+    if not isinstance(observation_space, spaces.Dict):
+        raise ValueError(f"observation_space must be a gymnasium Dict space, got {type(observation_space).__name__}")
+    keys = tuple(k for k in OBS_KEYS if k in observation_space.spaces)
+    if not keys:
+        raise ValueError(f"observation_space has neither 'rgb' nor 'depth' (keys {list(observation_space.spaces)})")
+    h, w = observation_space.spaces[keys[0]].shape[:2]
+    rng = float(np.max(observation_space.spaces["depth"].high)) if "depth" in keys else None
+    return ObsSpec(keys, int(h), int(w), trunk_cells(int(h), int(w)), rng)
+
+
+def _spec_from_run_config(run_config: dict[str, Any]) -> ObsSpec | None:
+    d = run_config.get("observation_space")
+    if isinstance(d, dict) and "keys" in d:
+        keys = tuple(k for k in OBS_KEYS if k in d["keys"])
+        h, w = int(d["height_px"]), int(d["width_px"])
+        return ObsSpec(keys, h, w, trunk_cells(h, w), d.get("max_range_m"))
+    env = run_config.get("env")
+    if isinstance(env, dict) and "obs_mode" in env:
+        keys = {"depth": ("depth",), "rgb": ("rgb",), "rgbd": ("rgb", "depth")}.get(env["obs_mode"])
+        cam = env.get("world", {}).get("camera", {}) if isinstance(env.get("world"), dict) else {}
+        if keys is not None and {"width_px", "height_px"} <= set(cam):
+            h, w = int(cam["height_px"]), int(cam["width_px"])
+            rng = float(cam.get("max_range_m", 10.0)) if "depth" in keys else None
+            return ObsSpec(keys, h, w, trunk_cells(h, w), rng)
+    return None
+
+
+def _spec_from_weights(model_state: dict[str, Any], where: str) -> ObsSpec:
+    try:
+        conv1 = model_state["policy.trunk.conv1.weight"]
+        fc = model_state["policy.trunk.fc.weight"]
+        depth_scale = float(model_state["policy.pre.depth_scale"])
+    except KeyError as e:
+        raise CheckpointError(f"checkpoint {where}: model state lacks {e.args[0]!r} (not a SCAN ActorCritic)") from None
+    keys = _CHANNELS_TO_KEYS.get(int(conv1.shape[1]))
+    if keys is None:
+        raise CheckpointError(f"checkpoint {where}: first convolution has {conv1.shape[1]} input channels; "
+                              "expected 1 (depth), 3 (rgb) or 4 (rgbd)")
+    c2 = int(model_state["policy.trunk.conv2.weight"].shape[0])
+    flat = int(fc.shape[1])
+    if flat % c2:
+        raise CheckpointError(f"checkpoint {where}: fc width {flat} is not a multiple of conv2 channels {c2}")
+    rng = 1.0 / depth_scale if "depth" in keys and depth_scale > 0 else None
+    return ObsSpec(keys, None, None, flat // c2, rng)
+
+
+@dataclass
+class LoadedPolicy:
+    """A policy network ready to act, with what it was trained to see."""
+
+    model: ActorCritic
+    """The networks (eval mode, CPU)."""
+    spec: ObsSpec
+    """The observation the policy expects."""
+    source: str
+    """Where it came from: a checkpoint path or "untrained(seed=...)"."""
+    name: str
+    """Short name for tables and folders (run name, checkpoint stem or "untrained")."""
+    train_config: TrainConfig | None = None
+    """The run's training config, if known."""
+    run_config: dict[str, Any] = field(default_factory=dict)
+    """The caller's extra run config saved with the checkpoint."""
+    counters: dict[str, int] = field(default_factory=dict)
+    """{"update", "global_step", "episodes"} at the checkpoint."""
+
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        """Observation keys the networks read."""
+        return self.spec.keys
+
+    @property
+    def image_hw(self) -> tuple[int, int] | None:
+        """(H, W) the policy was trained on, if known (the ROS node's policy protocol)."""
+        return None if self.spec.height_px is None else (self.spec.height_px, int(self.spec.width_px))
+
+    def check_compatible(self, observation_space: spaces.Dict, allow_extra_keys: bool = False) -> None:
+        """Raise CheckpointError if the env's observations are not what the policy was trained on.
+
+        ``allow_extra_keys``: the env may give more keys than the policy reads (e.g. an RGB-D env
+        recording a video for a depth-only policy, which is fed only its depth).
+        """
+        if allow_extra_keys and isinstance(observation_space, spaces.Dict) and \
+                all(k in observation_space.spaces for k in self.spec.keys):
+            observation_space = spaces.Dict({k: observation_space.spaces[k] for k in self.spec.keys})
+        env = spec_from_space(observation_space)
+        if env.keys != self.spec.keys:
+            raise CheckpointError(f"policy {self.source} was trained on {self.spec.describe()} observations, "
+                                  f"but the env gives {env.describe()} (keys differ: obs_mode "
+                                  f"{self.spec.obs_mode!r} vs {env.obs_mode!r})")
+        if self.spec.height_px is not None:
+            same = (env.height_px, env.width_px) == (self.spec.height_px, self.spec.width_px)
+        else:
+            same = env.cells == self.spec.cells
+        if not same:
+            raise CheckpointError(f"policy {self.source} was trained on {self.spec.describe()} images, "
+                                  f"but the env gives {env.describe()} (resolution differs)")
+        if self.spec.max_range_m is not None and env.max_range_m is not None and \
+                not math.isclose(self.spec.max_range_m, env.max_range_m, rel_tol=1e-4):
+            raise CheckpointError(f"policy {self.source} was trained with a depth range of {self.spec.max_range_m:g} m, "
+                                  f"but the env's camera range is {env.max_range_m:g} m")
+
+    def _check_obs(self, obs: dict[str, np.ndarray], batched: bool) -> None:
+        for k in self.spec.keys:
+            if k not in obs or obs[k] is None:
+                raise ValueError(f"observation lacks key {k!r} that policy {self.name} needs (has {sorted(obs)})")
+            shape = np.shape(obs[k])
+            hwc = shape[1:] if batched else shape
+            want_c = 3 if k == "rgb" else 1
+            if len(hwc) != 3 or hwc[2] != want_c or (
+                    self.spec.height_px is not None and hwc[:2] != (self.spec.height_px, self.spec.width_px)):
+                want = f"({self.spec.height_px}, {self.spec.width_px}, {want_c})" if self.spec.height_px \
+                    else f"(H, W, {want_c})"
+                raise ValueError(f"observation[{k!r}] has shape {shape}, policy {self.name} expects "
+                                 f"{'(B, ) + ' if batched else ''}{want}")
+
+    def act_batch(self, obs: dict[str, np.ndarray], deterministic: bool = True,
+                  rng: np.random.Generator | None = None) -> np.ndarray:
+        """Actions (B, 3) in [-1, 1] for a batch of observations (B, H, W, C) per key."""
+        self._check_obs(obs, batched=True)
+        b = int(np.shape(obs[self.spec.keys[0]])[0])
+        noise = None
+        if not deterministic:
+            if rng is None:
+                raise ValueError("act: a stochastic action (deterministic=False) needs rng, a numpy Generator")
+            noise = torch.from_numpy(rng.standard_normal((b, self.model.action_dim)).astype(np.float32))
+        with torch.no_grad():
+            # The policy network alone (ActorCritic.act would also run the value network): same mean and noise.
+            mean = self.model.policy(obs_to_torch(obs, self.spec.keys))
+            action = mean if noise is None else mean + torch.exp(self.model.policy.log_std) * noise
+            action = self.model.clip_action(action)
+        return np.clip(action.numpy().astype(np.float32), -1.0, 1.0)
+
+    def act(self, obs: dict[str, np.ndarray], deterministic: bool = True,
+            rng: np.random.Generator | None = None) -> np.ndarray:
+        """Action (3,) in [-1, 1] for one observation (per key one (H, W, C) array)."""
+        self._check_obs(obs, batched=False)
+        return self.act_batch({k: np.asarray(obs[k])[None] for k in self.spec.keys}, deterministic, rng)[0]
+
+    def policy_fn(self, deterministic: bool = True, rng: np.random.Generator | None = None) -> PolicyFn:
+        """(obs, info) -> action, for :func:`scannav.eval.episodes.fly_episode`."""
+        if not deterministic and rng is None:
+            raise ValueError("policy_fn: deterministic=False needs rng, a numpy Generator")
+        return lambda obs, info: self.act(obs, deterministic, rng)
+
+
+def random_init_policy(observation_space: spaces.Dict, action_space: spaces.Box | None = None, seed: int = 0,
+                       network: NetworkConfig | None = None) -> LoadedPolicy:
+    """An untrained ActorCritic (fresh initialisation from ``seed``), to compare "untrained vs trained" (Figs 11-16)."""
+    action_space = action_space or spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+    spec = spec_from_space(observation_space)
+    # Seed torch's init inside a forked RNG so the caller's global torch state is untouched.
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        model = ActorCritic(observation_space, action_space, network or NetworkConfig())
+    model.eval()
+    return LoadedPolicy(model, spec, source=f"untrained(seed={seed})", name="untrained")
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A checkpoint file from a run folder (its newest checkpoint), a checkpoints/ folder or a file."""
+    p = Path(path)
+    if p.is_dir():
+        run_dir = p.parent if p.name == "checkpoints" and not (p / "checkpoints").is_dir() else p
+        return runs.latest_checkpoint(run_dir)
+    if p.is_file():
+        return p
+    raise CheckpointError(f"no such run folder or checkpoint file: {p}")
+
+
+def _policy_name(ckpt: Path) -> str:
+    if ckpt.parent.name == "checkpoints":
+        return ckpt.parent.parent.name or ckpt.stem
+    return ckpt.stem
+
+
+def _load_onnx(path: Path) -> LoadedPolicy:
+    # Hook for the ONNX exporter (another module): it provides load_onnx_policy(path) -> LoadedPolicy-like.
+    import importlib
+
+    try:
+        export = importlib.import_module(f"{__package__}.export")
+    except ModuleNotFoundError as e:
+        if e.name == f"{__package__}.export":
+            raise ValueError(f"{path}: ONNX support requires scannav.agent.export, which is not installed") from None
+        raise
+    loader = getattr(export, "load_onnx_policy", None)
+    if loader is None:
+        raise ValueError(f"{path}: ONNX support requires scannav.agent.export.load_onnx_policy")
+    return loader(path)
+
+
+def load_policy(path: str | Path) -> LoadedPolicy:
+    """Load a run folder (newest checkpoint), a checkpoint file or an ``.onnx`` file.
+
+    Raises :class:`~scannav.runs.CheckpointError` (a ValueError) naming the path and the problem
+    for a missing run, a run without checkpoints, a corrupt or foreign file, or weights that do not fit.
+    """
+    p = Path(path)
+    if p.suffix == ".onnx":
+        if not p.is_file():
+            raise CheckpointError(f"no such ONNX file: {p}")
+        return _load_onnx(p)
+    ckpt = resolve_checkpoint(p)
+    data = runs.load_checkpoint(ckpt)
+    try:
+        train_config = TrainConfig.from_dict(data["train_config"], where=f"{ckpt}: train_config")
+    except ValueError as e:
+        raise CheckpointError(str(e)) from e
+    run_config = data["run_config"] if isinstance(data["run_config"], dict) else {}
+    state = data["model"]
+    if not isinstance(state, dict):
+        raise CheckpointError(f"checkpoint {ckpt}: 'model' is not a state dict")
+    spec = _spec_from_run_config(run_config) or _spec_from_weights(state, str(ckpt))
+    action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+    try:
+        model = ActorCritic(spec.space(), action_space, train_config.network)
+        model.load_state_dict(state)
+    except (RuntimeError, ValueError, KeyError) as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise CheckpointError(f"checkpoint {ckpt}: weights do not fit a {spec.describe()} policy "
+                              f"with {train_config.network} ({first})") from e
+    model.eval()
+    counters = {k: int(v) for k, v in data.get("counters", {}).items()}
+    return LoadedPolicy(model, spec, str(ckpt), _policy_name(ckpt), train_config, run_config, counters)
+
+
+def load_policy_fn(path: str | Path, env, deterministic: bool = True, rng: np.random.Generator | None = None,
+                   allow_extra_keys: bool = False) -> PolicyFn:
+    """Load ``path`` and check it against ``env.observation_space``; returns (obs, info) -> action.
+
+    ``allow_extra_keys``: accept an env giving more keys than the policy reads (it is fed only its own).
+    """
+    policy = load_policy(path)
+    policy.check_compatible(env.observation_space, allow_extra_keys=allow_extra_keys)
+    return policy.policy_fn(deterministic, rng)

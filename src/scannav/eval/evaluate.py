@@ -1,0 +1,236 @@
+"""Success-rate evaluation (paper §5, Table 1) and trajectory figures (§4.3, Figures 11-16).
+
+The paper's success rate is "reaching the goal location, starting from the
+beginning of the environment": every evaluation episode starts from the
+course start (start mode ``"D"``) and counts as a success only when the goal
+is reached without a ground-truth contact. Onboard-detected collisions (the
+RANSAC detector the reward uses, paper §3) and ground-truth crashes are
+reported separately, as are the mean of each reward term, the path length and
+the simulated time to goal.
+
+Outputs are staged in a hidden temp folder next to the destination and moved
+into place only when everything was written (:func:`staged_output`), so a
+failed command leaves no partial files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from ..env import rewards as R
+from ..env.config import EnvConfig
+from ..env.scan_env import ScanNavEnv
+from ..world.course import Course
+from .episodes import EpisodeRecord, PolicyFn, fly_episode
+
+
+@dataclass
+class EvalResult:
+    """Aggregate outcome of ``episodes`` episodes of one controller on one course."""
+
+    course: str
+    """Course name."""
+    controller: str
+    """Policy name (run name, "untrained", "oracle", ...)."""
+    episodes: int
+    """Number of episodes flown."""
+    seed: int
+    """Episode k was reset with seed ``seed + k``."""
+    success_rate: float
+    """Fraction that reached the goal without ground-truth contact."""
+    crash_rate: float
+    """Fraction that made ground-truth contact (or left the bounds)."""
+    collision_rate: float
+    """Fraction in which the onboard detector reported a collision."""
+    timeout_rate: float
+    """Fraction ended by the step limit."""
+    mean_return: float
+    """Mean undiscounted return."""
+    mean_terms: dict[str, float]
+    """Mean per-episode sum of each reward term."""
+    mean_path_length_m: float
+    """Mean distance flown, metres."""
+    mean_steps: float
+    """Mean episode length, actions."""
+    mean_time_to_goal_s: float | None
+    """Mean simulated time to the goal over the successful episodes (None: no success)."""
+    per_episode: list[dict[str, Any]] = field(default_factory=list)
+    """One summary dict per episode (seed, success, crash, collision, return, terms, steps, path length)."""
+
+
+def summarize(course: str, controller: str, records: Sequence[EpisodeRecord], seed: int = 0) -> EvalResult:
+    """Aggregate flown episodes; raises ValueError if any record claims a success with a ground-truth crash."""
+    if not records:
+        raise ValueError(f"summarize({course!r}): no episodes")
+    for k, r in enumerate(records):
+        # The env guarantees this (goal_reached_requires_no_crash); a violation would inflate Table 1.
+        if r.success and r.crash:
+            raise ValueError(f"course {course!r} episode {k}: counted as a success despite a ground-truth crash")
+    n = len(records)
+    times = [r.time_to_goal_s for r in records if r.success and r.time_to_goal_s is not None]
+    per = [{"seed": seed + k, "success": bool(r.success), "crash": bool(r.crash), "collision": bool(r.collision),
+            "truncated": bool(r.truncated), "return": float(r.ret), "steps": int(r.length),
+            "path_length_m": float(r.path_length_m), "time_to_goal_s": r.time_to_goal_s,
+            "terms": {t: float(v) for t, v in r.terms.items()}} for k, r in enumerate(records)]
+    terms = sorted({t for r in records for t in r.terms}, key=lambda t: (R.TERMS + (t,)).index(t))
+    return EvalResult(
+        course=course, controller=controller, episodes=n, seed=seed,
+        success_rate=float(np.mean([r.success for r in records])),
+        crash_rate=float(np.mean([r.crash for r in records])),
+        collision_rate=float(np.mean([r.collision for r in records])),
+        timeout_rate=float(np.mean([r.truncated for r in records])),
+        mean_return=float(np.mean([r.ret for r in records])),
+        mean_terms={t: float(np.mean([r.terms.get(t, 0.0) for r in records])) for t in terms},
+        mean_path_length_m=float(np.mean([r.path_length_m for r in records])),
+        mean_steps=float(np.mean([r.length for r in records])),
+        mean_time_to_goal_s=float(np.mean(times)) if times else None,
+        per_episode=per,
+    )
+
+
+def eval_env_config(base: EnvConfig | None = None, obs_mode: str | None = None) -> EnvConfig:
+    """``base`` (default EnvConfig) with starts from the course start (mode "D"), as Table 1 requires."""
+    cfg = base or EnvConfig()
+    cfg = dataclasses.replace(cfg, start=dataclasses.replace(cfg.start, mode="D"))
+    return dataclasses.replace(cfg, obs_mode=obs_mode) if obs_mode else cfg
+
+
+def make_eval_env(course: str | Course, config: EnvConfig | None = None, obs_mode: str | None = None,
+                  render_mode: str | None = None) -> ScanNavEnv:
+    """A single env that starts every episode at the course start."""
+    return ScanNavEnv(course, config=eval_env_config(config, obs_mode), render_mode=render_mode)
+
+
+def evaluate(env: ScanNavEnv, policy: PolicyFn, episodes: int, seed: int = 0, controller: str = "policy",
+             keep_records: int = 0, progress=None) -> tuple[EvalResult, list[EpisodeRecord]]:
+    """Fly ``episodes`` episodes (episode k reset with seed ``seed + k``) and summarise them.
+
+    Returns the result and the first ``keep_records`` episode records (for trajectory figures).
+    ``progress`` is an optional tqdm bar advanced once per episode.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if env.cfg.start.mode != "D":
+        raise ValueError(f"evaluate: the env must start from the course start (start.mode 'D'), "
+                         f"got {env.cfg.start.mode!r}")
+    records = []
+    for k in range(episodes):
+        records.append(fly_episode(env, policy, seed=seed + k))
+        if progress is not None:
+            progress.update(1)
+    result = summarize(env.course.name, controller, records, seed)
+    return result, records[:keep_records]
+
+
+# --------------------------------------------------------------------------- tables
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f}%"
+
+
+def results_markdown(results: Sequence[EvalResult]) -> str:
+    """Markdown table in the style of the paper's Table 1: one row per course (and controller)."""
+    for r in results:
+        for e in r.per_episode:
+            if e["success"] and e["crash"]:
+                raise ValueError(f"{r.course}: an episode counted as a success despite a ground-truth crash")
+    terms = list(dict.fromkeys(t for r in results for t in r.mean_terms))
+    head = (["Course", "Controller", "Episodes", "Success rate", "Crash (ground truth)", "Collision (onboard)",
+             "Timeout", "Mean return"] + [f"Mean {t}" for t in terms]
+            + ["Path length [m]", "Steps", "Time to goal [s]"])
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        ttg = f"{r.mean_time_to_goal_s:.1f}" if r.mean_time_to_goal_s is not None else "-"
+        row = ([r.course, r.controller, str(r.episodes), _pct(r.success_rate), _pct(r.crash_rate),
+                _pct(r.collision_rate), _pct(r.timeout_rate), f"{r.mean_return:.2f}"]
+               + [f"{r.mean_terms.get(t, 0.0):.2f}" for t in terms]
+               + [f"{r.mean_path_length_m:.1f}", f"{r.mean_steps:.0f}", ttg])
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def results_json(results: Sequence[EvalResult]) -> dict[str, Any]:
+    """JSON-able dict of all results."""
+    return {"results": [dataclasses.asdict(r) for r in results]}
+
+
+# --------------------------------------------------------------------------- files
+
+def file_mode() -> int:
+    """Permission bits a plain ``open(..., "w")`` would give a new file under the current umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+@contextlib.contextmanager
+def staged_output(final_dir: str | Path) -> Iterator[Path]:
+    """Yield a temp folder; on success move its files into ``final_dir`` (created), on error delete it.
+
+    Existing files of the same name in ``final_dir`` are replaced; others are kept.
+    """
+    final = Path(final_dir)
+    parent = final.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=parent))
+    try:
+        yield tmp
+        final.mkdir(parents=True, exist_ok=True)
+        for p in sorted(tmp.rglob("*")):
+            dest = final / p.relative_to(tmp)
+            if p.is_dir():
+                dest.mkdir(parents=True, exist_ok=True)
+            else:
+                os.chmod(p, file_mode())     # mkstemp files are 0600; outputs follow the umask like any file
+                os.replace(p, dest)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_results(results: Sequence[EvalResult], out_dir: str | Path) -> list[Path]:
+    """Write ``results.md`` and ``results.json`` into an existing folder."""
+    out = Path(out_dir)
+    md, js = out / "results.md", out / "results.json"
+    md.write_text(results_markdown(results))
+    js.write_text(json.dumps(results_json(results), indent=2) + "\n")
+    return [md, js]
+
+
+def write_trajectory_figures(course: Course, records: Sequence[EpisodeRecord], out_dir: str | Path,
+                             label: str) -> list[Path]:
+    """Per episode: top view coloured by time, by altitude, and the XY/XZ/YZ planes (paper §4.3)."""
+    from .trajectory_plots import plot_planes, plot_top_view
+
+    out, written = Path(out_dir), []
+    for k, r in enumerate(records):
+        outcome = "success" if r.success else "crash" if r.crash else "collision" if r.collision else "timeout"
+        name = f"{label}, episode {k} ({outcome}, {r.length} steps)"
+        stem = f"{course.name}_{label}_ep{k:03d}"
+        written.append(plot_top_view(course, [(name, r.path_world_m)], out / f"{stem}_top_time.png", "time"))
+        written.append(plot_top_view(course, [(name, r.path_world_m)], out / f"{stem}_top_altitude.png", "altitude"))
+        written.append(plot_planes(course, [(name, r.path_world_m)], out / f"{stem}_planes.png"))
+    return written
+
+
+def write_comparison_figures(course: Course, untrained: EpisodeRecord, trained: EpisodeRecord, out_dir: str | Path,
+                             trained_label: str = "trained") -> list[Path]:
+    """"Untrained next to trained" (Figures 11-13 vs 14-16): top views (coloured by time) stacked, planes overlaid."""
+    from .trajectory_plots import plot_planes, plot_top_view
+
+    out = Path(out_dir)
+    paths = [("untrained (random init)", untrained.path_world_m), (trained_label, trained.path_world_m)]
+    return [
+        plot_top_view(course, paths, out / f"{course.name}_untrained_vs_trained_top.png", "time",
+                      title=f"{course.name}: untrained vs trained"),
+        plot_planes(course, paths, out / f"{course.name}_untrained_vs_trained_planes.png"),
+    ]
