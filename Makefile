@@ -19,6 +19,7 @@ demo: $(STAMP)
 	$(PY) -m scannav demo
 
 test: $(STAMP)
+	bash scripts/install_ros.sh $(VENV)
 	OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=2 $(PY) -m pytest -q -x -p no:cacheprovider
 
 bench: $(STAMP)

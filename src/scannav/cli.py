@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
 def _load_extras() -> None:
     import importlib
 
-    for mod in ("scannav.cli_train", "scannav.cli_eval", "scannav.ros.cli"):
+    for mod in ("scannav.cli_train", "scannav.cli_eval", "scannav.cli_export", "scannav.ros.cli"):
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError as e:

@@ -1,0 +1,271 @@
+"""The policy node's decision logic, free of ROS: inputs in, a waypoint or a hold out.
+
+:class:`PolicyCore` is what :mod:`scannav.ros.node` wraps with subscribers and
+publishers; keeping it ROS-free makes the safety behaviour testable with a
+fake clock and lets an online learner (paper §3, §6: the onboard collision
+signal "makes our method capable of further learning after deployment") hook
+into :attr:`PolicyCore.listeners` without touching ROS.
+
+Each :meth:`PolicyCore.tick` (called at the watchdog rate, 50 Hz by default):
+
+1. If an input the policy needs is stale or missing (:mod:`scannav.ros.safety`)
+   or the camera calibration was rejected, the result is a *hold* at the pose
+   latched when the hold began: at once on entering the hold, then at the
+   command rate.
+2. Otherwise, once per command period (``rate_hz``), it runs the onboard
+   obstacle detector (paper §3) on the latest depth frame with the latest
+   attitude, asks the policy for an action, and maps it to the next waypoint
+   with :func:`scannav.world.flight.action_to_waypoint` (forward step along the
+   new heading, yaw change, altitude change).
+
+Images are fitted to the policy's input size on arrival (centre crop to its
+aspect, then block reduction: mean for RGB, min for depth) and the depth
+camera's intrinsics are fitted the same way, then turned into the
+:class:`~scannav.config.CameraConfig` the detector needs; a calibration that
+does not fit that pinhole model (non-square pixels, off-centre principal point)
+is rejected with a message and the node holds.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from scannav.config import CameraConfig, FlightConfig
+from scannav.env.rewards import RewardConfig, collision_reward
+from scannav.perception.obstacles import Detection, DetectorConfig, ObstacleDetector
+from scannav.world.flight import action_to_waypoint
+
+from .image_codec import ImageFormatError, Intrinsics, camera_config_from_intrinsics, fit_image, fit_intrinsics
+from .policy import check_action, policy_image_hw, policy_obs_keys
+from .safety import HoldLatch, Pose, SafetyConfig, Watchdog
+
+FLY, HOLD = "fly", "hold"
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    """Behaviour of the policy node besides its topics."""
+
+    rate_hz: float = 2.0
+    """Waypoint rate, Hz (default 1 / FlightConfig.action_period_s, the training action rate)."""
+    watchdog_hz: float = 50.0
+    """Rate at which freshness is checked (a hold starts within one period of an input going stale), Hz."""
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    """Template: the policy's input size (unless the policy says), depth range and camera mount."""
+    flight: FlightConfig = field(default_factory=FlightConfig)
+    """Action-to-waypoint mapping (must match training)."""
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    """Onboard obstacle detection."""
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    """Freshness limits."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """Scale of the onboard collision reward term that is reported."""
+    z_max_m: float = math.inf
+    """Ceiling of the flyable space, metres; waypoints stay below ``z_max_m - drone_radius_m`` (inf: none known)."""
+    detect: bool = True
+    """Run the onboard obstacle detector (needs depth and camera_info even for an RGB-only policy)."""
+    hold_on_collision: bool = False
+    """Hold instead of flying on when the onboard detector flags a collision (training ends the episode there)."""
+    seed: int = 0
+    """Seed of the detector's RANSAC Generator."""
+    hfov_warn_deg: float = 5.0
+    """Warn when the camera's fitted field of view differs from the template's by more than this, degrees."""
+
+    def __post_init__(self) -> None:
+        for name in ("rate_hz", "watchdog_hz"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"CoreConfig.{name} must be finite and > 0, got {getattr(self, name)}")
+        if self.watchdog_hz < self.rate_hz:
+            raise ValueError(f"CoreConfig.watchdog_hz ({self.watchdog_hz}) must be >= rate_hz ({self.rate_hz})")
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the node publishes after a tick."""
+
+    mode: str
+    """``"fly"`` (a new waypoint) or ``"hold"`` (stay at the latched pose)."""
+    pos_world_m: np.ndarray
+    """(3,) waypoint, metres, world (odometry) frame."""
+    yaw_rad: float
+    """Waypoint heading, radians CCW from +x."""
+    reason: str = ""
+    """Why holding (empty when flying)."""
+    action: np.ndarray | None = None
+    """(3,) action the waypoint came from (None when holding)."""
+    detection: Detection | None = None
+    """Onboard detection on the frame used (None when holding or detection is off)."""
+    reward_terms: dict[str, float] = field(default_factory=dict)
+    """Reward terms computable on board (``collision``)."""
+    latency_s: float = 0.0
+    """Detection + policy + waypoint time, seconds."""
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One flown step, handed to :attr:`PolicyCore.listeners` (e.g. an online learner's buffer)."""
+
+    time_s: float
+    obs: dict[str, np.ndarray]
+    pose: Pose
+    command: Command
+
+
+class PolicyCore:
+    """Freshness-guarded policy -> waypoint loop (see module doc). Thread-safe setters; tick from one thread."""
+
+    def __init__(self, policy, cfg: CoreConfig = CoreConfig(), log: Callable[[str, str], None] | None = None):
+        self.policy, self.cfg = policy, cfg
+        self.obs_keys = policy_obs_keys(policy)
+        self.image_hw = policy_image_hw(policy, (cfg.camera.height_px, cfg.camera.width_px))
+        self.needs_depth = "depth" in self.obs_keys or cfg.detect
+        self.required = tuple(k for k in ("rgb", "depth") if k in self.obs_keys or (k == "depth" and self.needs_depth))
+        self.required += ("odom",) + (("camera_info",) if self.needs_depth else ())
+        self.watchdog = Watchdog(cfg.safety)
+        self.latch = HoldLatch()
+        self.listeners: list[Callable[[StepRecord], None]] = []
+        """Called with a :class:`StepRecord` after every flown step, on the tick thread."""
+        self._log = log or (lambda level, msg: None)
+        self._lock = threading.Lock()
+        self._rgb: np.ndarray | None = None
+        self._depth: np.ndarray | None = None
+        self._pose: Pose | None = None
+        self._raw_intr: Intrinsics | None = None
+        self._cam_cfg: CameraConfig | None = None
+        self._cam_error = ""
+        self._detector: ObstacleDetector | None = None
+        self._period_s = 1.0 / cfg.rate_hz
+        self._next_cmd_s = -math.inf
+        if cfg.detect:  # compile / load the detector's numba kernel now, not on the first flown tick
+            h, w = self.image_hw
+            warm = replace(cfg.camera, width_px=w, height_px=h)
+            ObstacleDetector(warm, cfg.detector, cfg.seed).detect(np.full((h, w), warm.max_range_m, np.float32),
+                                                                  np.eye(3))
+
+    # ----- inputs (any thread) -------------------------------------------------------------
+    def set_camera_info(self, intr: Intrinsics, now_s: float) -> None:
+        """New depth-camera intrinsics; rebuilds the detector when they change. Rejection is logged, not raised."""
+        with self._lock:
+            same = intr == self._raw_intr
+            self._raw_intr = intr
+        if not same:
+            try:
+                cam = camera_config_from_intrinsics(fit_intrinsics(intr, self.image_hw), self.cfg.camera)
+            except (ValueError, ImageFormatError) as e:
+                with self._lock:
+                    self._cam_cfg, self._detector, self._cam_error = None, None, str(e)
+                self._log("error", f"camera_info rejected: {e}")
+                return
+            if abs(cam.hfov_deg - self.cfg.camera.hfov_deg) > self.cfg.hfov_warn_deg:
+                self._log("warn", f"camera hfov {cam.hfov_deg:.1f} deg differs from the policy's "
+                                  f"{self.cfg.camera.hfov_deg:.1f} deg; the policy sees a different view than in training")
+            det = ObstacleDetector(cam, self.cfg.detector, self.cfg.seed) if self.cfg.detect else None
+            with self._lock:
+                self._cam_cfg, self._detector, self._cam_error = cam, det, ""
+        if not self._cam_error:
+            self.watchdog.stamp("camera_info", now_s)
+
+    def set_rgb(self, rgb: np.ndarray, now_s: float) -> None:
+        """A decoded (H, W, 3) uint8 frame; raises ImageFormatError if it cannot be fitted to the policy size."""
+        fitted = fit_image(rgb, self.image_hw, "mean")
+        with self._lock:
+            self._rgb = fitted
+        self.watchdog.stamp("rgb", now_s)
+
+    def set_depth(self, depth_m: np.ndarray, now_s: float) -> bool:
+        """A decoded (H, W) depth frame in metres; raises ImageFormatError if it does not match camera_info.
+
+        Returns False (frame dropped, not an error) while no camera_info has
+        arrived: streams start in any order; the hold reason says what is missing.
+        """
+        with self._lock:
+            intr = self._raw_intr
+        if intr is None:
+            return False
+        if depth_m.shape != (intr.height_px, intr.width_px):
+            raise ImageFormatError(f"depth image is {depth_m.shape[1]}x{depth_m.shape[0]} but camera_info says "
+                                   f"{intr.width_px}x{intr.height_px}")
+        fitted = np.clip(fit_image(depth_m, self.image_hw, "min"), 0.0, self.cfg.camera.max_range_m)
+        with self._lock:
+            self._depth = fitted.astype(np.float32)
+        self.watchdog.stamp("depth", now_s)
+        return True
+
+    def set_odometry(self, pose: Pose, now_s: float) -> None:
+        """Latest body pose in the world frame."""
+        with self._lock:
+            self._pose = pose
+        self.watchdog.stamp("odom", now_s)
+
+    @property
+    def pose(self) -> Pose | None:
+        """Latest odometry pose (None before the first)."""
+        with self._lock:
+            return self._pose
+
+    # ----- decision (tick thread) ------------------------------------------------------------
+    def tick(self, now_s: float) -> Command | None:
+        """Decide what to publish now (None: nothing this tick)."""
+        verdict = self.watchdog.verdict(now_s, self.required)
+        with self._lock:
+            cam_error, pose = self._cam_error, self._pose
+            rgb, depth, detector = self._rgb, self._depth, self._detector
+        reason = f"camera_info rejected: {cam_error}" if cam_error else verdict.reason
+        if reason:
+            return self._hold(now_s, pose, reason)
+        if now_s < self._next_cmd_s:
+            return None
+        t0 = time.perf_counter()
+        obs = {}
+        if "rgb" in self.obs_keys:
+            obs["rgb"] = rgb
+        if "depth" in self.obs_keys:
+            obs["depth"] = depth[:, :, None]
+        det = detector.detect(depth, pose.rot_world_body) if detector is not None else None
+        if det is not None and det.collision and self.cfg.hold_on_collision:
+            return self._hold(now_s, pose, f"onboard collision (obstacle at {det.min_distance_m:.2f} m)")
+        try:
+            action = check_action(self.policy.act(obs))
+        except Exception as e:  # a policy bug must not take the node down: hold and report
+            self._log("error", f"policy failed: {type(e).__name__}: {e}")
+            return self._hold(now_s, pose, f"policy error: {type(e).__name__}")
+        wp, wyaw = action_to_waypoint(action[None], pose.pos_world_m[None], np.array([pose.yaw_rad]),
+                                      self.cfg.flight, self.cfg.z_max_m)
+        terms = {"collision": collision_reward(det.collision, self.cfg.reward)} if det is not None else {}
+        if self.latch.holding:
+            self._log("info", f"resuming flight (held because: {self.latch.reason})")
+        self.latch.release()
+        self._schedule(now_s)
+        cmd = Command(FLY, wp[0], float(wyaw[0]), "", action, det, terms, time.perf_counter() - t0)
+        record = StepRecord(now_s, obs, pose, cmd)
+        for fn in self.listeners:
+            try:
+                fn(record)
+            except Exception as e:  # a learner's bug must not stop the waypoints
+                self._log("error", f"listener {getattr(fn, '__name__', fn)!r} failed: {type(e).__name__}: {e}")
+        return cmd
+
+    def _schedule(self, now_s: float) -> None:
+        # Keep a steady rate; after a stall (or at the start) restart the schedule instead of bursting.
+        if not math.isfinite(self._next_cmd_s) or self._next_cmd_s + self._period_s < now_s:
+            self._next_cmd_s = now_s + self._period_s
+        else:
+            self._next_cmd_s += self._period_s
+
+    def _hold(self, now_s: float, pose: Pose | None, reason: str) -> Command | None:
+        entering = not self.latch.holding
+        hold = self.latch.engage(pose, reason)
+        if hold is None:
+            return None  # no odometry ever: nothing safe to command
+        if not entering and now_s < self._next_cmd_s:
+            return None
+        if entering:
+            self._log("warn", f"holding position: {reason}")
+        self._next_cmd_s = now_s + self._period_s
+        return Command(HOLD, hold.pos_world_m.copy(), hold.yaw_rad, reason)
