@@ -1,0 +1,213 @@
+"""Frozen configuration of the SCAN agent and its training loop, one docstring per field.
+
+The paper (§3) fixes the algorithm (PPO with the clipped surrogate, ε = 0.2,
+*and* the adaptive KL penalty, an entropy bonus, a squared-error value loss and
+truncated GAE) and the network shape (two conv layers with residual layers,
+one hidden layer of 256 ReLU units, separate policy and value networks). It
+does not give the other hyper-parameters; the defaults below are the usual
+PPO ones (Schulman et al. 2017, CleanRL) and every one of them is a field.
+
+Two rollout modes exist:
+
+* ``"horizon"`` (default, for speed): every update uses a fixed horizon of
+  ``horizon_steps`` steps from each of the N parallel envs; episodes run across
+  update boundaries and GAE bootstraps from the value of the last observation.
+* ``"episode"`` (Algorithm 1 of the paper: "if EPISODE finished then update"):
+  all envs are reset, each runs exactly one full episode, and the update uses
+  those N complete episodes. Envs that finish early keep stepping (a vector env
+  steps all its envs) but those steps are masked out and never learned from.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+ROLLOUT_MODES = ("horizon", "episode")
+REWARD_TERMS = ("collision", "area", "goal", "motivation")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Shape of the policy and value networks (paper §3, Figure 2); both use the same trunk shape."""
+
+    conv1_channels: int = 16
+    """Channels of the first convolution, which is followed by a residual block."""
+    conv1_kernel: int = 5
+    """Kernel size (pixels) of the first convolution (padding kernel // 2)."""
+    conv1_stride: int = 2
+    """Stride of the first convolution. 4 (64 px → 16 px) measured ~4x cheaper per PPO update on the
+    2-core CPU (0.59 s vs 2.3 s per 256-sample RGB-D 64x64 minibatch, machine under load)."""
+    conv2_channels: int = 32
+    """Channels of the second convolution, which is followed by a residual block."""
+    conv2_kernel: int = 3
+    """Kernel size (pixels) of the second convolution (padding kernel // 2)."""
+    conv2_stride: int = 2
+    """Stride of the second convolution."""
+    hidden_units: int = 256
+    """Units of the single fully connected hidden layer (ReLU), paper §3: 256."""
+    init_log_std: float = -0.5
+    """Initial value of the learned, state-independent log standard deviation of the action noise."""
+
+    def __post_init__(self) -> None:
+        for name in ("conv1_channels", "conv1_kernel", "conv1_stride", "conv2_channels", "conv2_kernel",
+                     "conv2_stride", "hidden_units"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"NetworkConfig.{name} must be >= 1, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO update and rollout hyper-parameters (paper §3, Schulman et al. 2017)."""
+
+    rollout_mode: str = "horizon"
+    """"horizon": fixed T steps per env per update (default, fast); "episode": one full episode per env per update (Algorithm 1)."""
+    horizon_steps: int = 128
+    """T, steps collected from each env per update in "horizon" mode."""
+    episode_max_steps: int = 10_000
+    """Safety cap on steps per update in "episode" mode; exceeding it raises (the env must have a time limit)."""
+    gamma: float = 0.99
+    """Discount factor γ."""
+    gae_lambda: float = 0.95
+    """λ of truncated generalised advantage estimation."""
+    update_epochs: int = 4
+    """Passes over the rollout per update."""
+    num_minibatches: int = 4
+    """Minibatches per epoch; the rollout's valid steps are split into this many shuffled parts."""
+    learning_rate: float = 3e-4
+    """Adam learning rate (one optimiser over both networks)."""
+    anneal_lr: bool = False
+    """Linearly anneal the learning rate to 0 at ``TrainConfig.total_env_steps``."""
+    adam_eps: float = 1e-5
+    """Adam epsilon."""
+    clip_eps: float = 0.2
+    """ε of the clipped surrogate objective (paper §3: 0.2)."""
+    kl_target: float = 0.01
+    """d_targ of the adaptive KL penalty: β doubles when KL > 1.5·d_targ and halves when KL < d_targ/1.5."""
+    kl_beta_init: float = 1.0
+    """Initial KL penalty coefficient β."""
+    kl_beta_min: float = 1e-4
+    """Lower bound on β, so that a long run of tiny KLs cannot drive it to 0."""
+    kl_beta_max: float = 1e4
+    """Upper bound on β."""
+    vf_coef: float = 0.5
+    """c1, weight of the squared-error value loss (V - V_targ)^2."""
+    ent_coef: float = 1e-3
+    """c2, weight of the entropy bonus S."""
+    max_grad_norm: float = 0.5
+    """Gradient norm clip, applied to the policy and the value network separately."""
+    norm_adv: bool = True
+    """Normalise advantages to zero mean, unit std within each minibatch."""
+    normalize_reward: bool = False
+    """Scale rewards by the running std of the discounted return (statistics are checkpointed)."""
+
+    def __post_init__(self) -> None:
+        if self.rollout_mode not in ROLLOUT_MODES:
+            raise ValueError(f"PPOConfig.rollout_mode must be one of {ROLLOUT_MODES}, got {self.rollout_mode!r}")
+        for name in ("horizon_steps", "episode_max_steps", "update_epochs", "num_minibatches"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"PPOConfig.{name} must be in [0, 1], got {getattr(self, name)}")
+        for name in ("learning_rate", "adam_eps", "clip_eps", "kl_target", "kl_beta_min", "max_grad_norm"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PPOConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not self.kl_beta_min <= self.kl_beta_init <= self.kl_beta_max:
+            raise ValueError("PPOConfig: need kl_beta_min <= kl_beta_init <= kl_beta_max, got "
+                             f"{self.kl_beta_min}, {self.kl_beta_init}, {self.kl_beta_max}")
+        for name in ("vf_coef", "ent_coef"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"PPOConfig.{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The training loop: length, seeding, threads, checkpoints and logging."""
+
+    seed: int = 0
+    """Seed of the numpy Generator (action noise, minibatches, env reset seeds) and of torch (weight init)."""
+    total_env_steps: int = 1_000_000
+    """Training stops once this many env steps (summed over the parallel envs) have been taken."""
+    torch_threads: int = 2
+    """``torch.set_num_threads`` value (2 cores on the development machine)."""
+    checkpoint_every_updates: int = 10
+    """Write a checkpoint every K updates (and always after the last one); 0 disables periodic ones."""
+    keep_checkpoints: int = 3
+    """Keep only the newest this many periodic checkpoints (0 keeps all)."""
+    log_every_updates: int = 1
+    """Write TensorBoard scalars every this many updates."""
+    reward_terms: tuple[str, ...] = REWARD_TERMS
+    """Names of the ``info["reward/<term>"]`` entries summed per episode into episodes.csv and TensorBoard."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """The PPO update."""
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    """The networks."""
+
+    def __post_init__(self) -> None:
+        if self.total_env_steps < 1:
+            raise ValueError(f"TrainConfig.total_env_steps must be >= 1, got {self.total_env_steps}")
+        if self.torch_threads < 1:
+            raise ValueError(f"TrainConfig.torch_threads must be >= 1, got {self.torch_threads}")
+        for name in ("checkpoint_every_updates", "keep_checkpoints"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.log_every_updates < 1:
+            raise ValueError(f"TrainConfig.log_every_updates must be >= 1, got {self.log_every_updates}")
+        if not all(isinstance(t, str) and t for t in self.reward_terms):
+            raise ValueError(f"TrainConfig.reward_terms must be non-empty strings, got {self.reward_terms!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (tuples become lists)."""
+        return _jsonable(dataclasses.asdict(self))
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any], where: str = "train config") -> "TrainConfig":
+        """Inverse of :meth:`to_dict`; unknown or mistyped keys raise ValueError naming the key path."""
+        return _build(TrainConfig, data, where)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def _build(cls: type, data: Mapping[str, Any], where: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where}: expected a mapping for {cls.__name__}, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown} for {cls.__name__}")
+    kwargs: dict[str, Any] = {}
+    nested = {"ppo": PPOConfig, "network": NetworkConfig}
+    for name, value in data.items():
+        path = f"{where}.{name}"
+        if cls is TrainConfig and name in nested:
+            kwargs[name] = _build(nested[name], value, path)
+        elif name == "reward_terms":
+            if not isinstance(value, (list, tuple)):
+                raise ValueError(f"{path}: expected a list of strings, got {value!r}")
+            kwargs[name] = tuple(value)
+        else:
+            default = getattr(cls(), name)
+            if isinstance(default, bool):
+                ok = isinstance(value, bool)
+            elif isinstance(default, int):
+                ok = isinstance(value, int) and not isinstance(value, bool)
+            elif isinstance(default, float):
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+                value = float(value) if ok else value
+            else:
+                ok = isinstance(value, type(default))
+            if not ok:
+                raise ValueError(f"{path}: expected {type(default).__name__}, got {value!r}")
+            kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from e

@@ -1,0 +1,230 @@
+"""Policy and value networks of SCAN (paper §3, Figure 2).
+
+Both networks have the same shape and no shared weights (the paper keeps them
+separate): a convolutional trunk of two convolutions, each "enhanced by" a
+residual block, then one hidden layer of 256 ReLU units. The policy head gives
+the 3 action means (gas, rotation, elevation); actions are the means plus
+Gaussian noise whose log-std is a learned, state-independent parameter. The
+value head gives one state value.
+
+Inputs are the env's Dict observation: ``rgb`` uint8 (H, W, 3) and/or
+``depth`` float32 (H, W, 1) in metres. Each network normalises its own input:
+RGB by 1/255 and depth by the camera range read from the observation space's
+``high`` (so a depth of ``max_range_m`` maps to 1). The scales are registered
+buffers, so they are part of the ``state_dict`` and travel with checkpoints.
+Channel order is RGB first, then depth (RGB-D).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+
+from .config import NetworkConfig
+
+OBS_KEYS = ("rgb", "depth")
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+class ObsPreprocessor(nn.Module):
+    """Dict of (B, H, W, C) arrays → normalised float tensor (B, C, H, W); RGB channels first, then depth."""
+
+    def __init__(self, observation_space: spaces.Dict) -> None:
+        super().__init__()
+        if not isinstance(observation_space, spaces.Dict):
+            raise ValueError(f"observation_space must be a gymnasium.spaces.Dict, got {type(observation_space).__name__}")
+        keys = [k for k in OBS_KEYS if k in observation_space.spaces]
+        if not keys:
+            raise ValueError(f"observation_space must contain 'rgb' and/or 'depth', got keys {list(observation_space.spaces)}")
+        self.keys: tuple[str, ...] = tuple(keys)
+        hw = None
+        channels = 0
+        rgb_scale, depth_scale = 1.0 / 255.0, 1.0
+        for key in self.keys:
+            box = observation_space.spaces[key]
+            if not isinstance(box, spaces.Box) or len(box.shape) != 3:
+                raise ValueError(f"observation_space['{key}'] must be a Box of shape (H, W, C), got {box}")
+            want_c = 3 if key == "rgb" else 1
+            if box.shape[2] != want_c:
+                raise ValueError(f"observation_space['{key}'] must have {want_c} channel(s), got shape {box.shape}")
+            if hw is not None and box.shape[:2] != hw:
+                raise ValueError(f"observation_space: 'rgb' and 'depth' sizes differ: {hw} vs {box.shape[:2]}")
+            hw = box.shape[:2]
+            channels += want_c
+            if key == "depth":
+                max_range_m = float(np.max(box.high))
+                if not (math.isfinite(max_range_m) and max_range_m > 0):
+                    raise ValueError(f"observation_space['depth'].high must be a finite positive range, got {max_range_m}")
+                depth_scale = 1.0 / max_range_m
+        assert hw is not None
+        self.height_px, self.width_px = int(hw[0]), int(hw[1])
+        self.in_channels = channels
+        # Buffers, not constants: they are saved in the state_dict (normalisation stats travel with checkpoints).
+        self.register_buffer("rgb_scale", torch.tensor(rgb_scale, dtype=torch.float32))
+        self.register_buffer("depth_scale", torch.tensor(depth_scale, dtype=torch.float32))
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        parts = []
+        for key in self.keys:
+            x = obs[key]
+            if x.dim() != 4:
+                raise ValueError(f"obs['{key}'] must be batched (B, H, W, C), got shape {tuple(x.shape)}")
+            x = x.to(torch.float32)
+            if key == "rgb":
+                x = x * self.rgb_scale
+            else:
+                # Clamp so that a noisy reading beyond the range cannot leave [0, 1].
+                x = torch.clamp(x * self.depth_scale, 0.0, 1.0)
+            parts.append(x.permute(0, 3, 1, 2))
+        return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
+
+
+class ResidualBlock(nn.Module):
+    """x + conv3x3(relu(conv3x3(relu(x)))), channel- and size-preserving (He et al. 2016, pre-activation)."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.conv_a = nn.Conv2d(channels, channels, 3, padding=1)
+        self.conv_b = nn.Conv2d(channels, channels, 3, padding=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.conv_b(torch.relu(self.conv_a(torch.relu(x))))
+
+
+class ConvTrunk(nn.Module):
+    """conv → residual → conv → residual → flatten → fc(hidden) + ReLU (paper §3: two convolutional
+    layers enhanced by residual layers, one hidden layer of 256 ReLU units). Default 5x5/2 then 3x3/2."""
+
+    def __init__(self, in_channels: int, height_px: int, width_px: int, cfg: NetworkConfig) -> None:
+        super().__init__()
+        k1, s1, k2, s2 = cfg.conv1_kernel, cfg.conv1_stride, cfg.conv2_kernel, cfg.conv2_stride
+        self.conv1 = nn.Conv2d(in_channels, cfg.conv1_channels, k1, stride=s1, padding=k1 // 2)
+        self.res1 = ResidualBlock(cfg.conv1_channels)
+        self.conv2 = nn.Conv2d(cfg.conv1_channels, cfg.conv2_channels, k2, stride=s2, padding=k2 // 2)
+        self.res2 = ResidualBlock(cfg.conv2_channels)
+        h2, w2 = trunk_output_hw(height_px, width_px, cfg)
+        self.out_hw = (h2, w2)
+        self.flat_dim = cfg.conv2_channels * h2 * w2
+        self.fc = nn.Linear(self.flat_dim, cfg.hidden_units)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.res1(torch.relu(self.conv1(x)))
+        x = torch.relu(self.res2(torch.relu(self.conv2(x))))
+        return torch.relu(self.fc(torch.flatten(x, 1)))
+
+
+def trunk_output_hw(height_px: int, width_px: int, cfg: NetworkConfig) -> tuple[int, int]:
+    """Feature-map size (rows, cols) after the trunk's two convolutions (padding kernel // 2)."""
+    k1, s1, k2, s2 = cfg.conv1_kernel, cfg.conv1_stride, cfg.conv2_kernel, cfg.conv2_stride
+    return (_conv_out(_conv_out(height_px, k1, s1, k1 // 2), k2, s2, k2 // 2),
+            _conv_out(_conv_out(width_px, k1, s1, k1 // 2), k2, s2, k2 // 2))
+
+
+def _conv_out(n: int, k: int, s: int, p: int) -> int:
+    out = (n + 2 * p - k) // s + 1
+    if out < 1:
+        raise ValueError(f"image of {n} px is too small for the conv trunk")
+    return out
+
+
+def _init_linear(layer: nn.Linear, gain: float) -> None:
+    # Orthogonal init with small policy-head gain (CleanRL, Andrychowicz et al. 2021): initial means ≈ 0.
+    nn.init.orthogonal_(layer.weight, gain)
+    nn.init.zeros_(layer.bias)
+
+
+class PolicyNet(nn.Module):
+    """obs → action means (B, A); ``log_std`` (A,) is a learned parameter independent of the state."""
+
+    def __init__(self, observation_space: spaces.Dict, action_dim: int, cfg: NetworkConfig) -> None:
+        super().__init__()
+        self.pre = ObsPreprocessor(observation_space)
+        self.trunk = ConvTrunk(self.pre.in_channels, self.pre.height_px, self.pre.width_px, cfg)
+        self.mean_head = nn.Linear(cfg.hidden_units, action_dim)
+        _init_linear(self.mean_head, 0.01)
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(cfg.init_log_std)))
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.mean_head(self.trunk(self.pre(obs)))
+
+
+class ValueNet(nn.Module):
+    """obs → state value (B,)."""
+
+    def __init__(self, observation_space: spaces.Dict, cfg: NetworkConfig) -> None:
+        super().__init__()
+        self.pre = ObsPreprocessor(observation_space)
+        self.trunk = ConvTrunk(self.pre.in_channels, self.pre.height_px, self.pre.width_px, cfg)
+        self.value_head = nn.Linear(cfg.hidden_units, 1)
+        _init_linear(self.value_head, 1.0)
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.value_head(self.trunk(self.pre(obs))).squeeze(-1)
+
+
+def gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Log-density of a diagonal Gaussian, summed over the action dimensions → (B,)."""
+    z = (actions - mean) * torch.exp(-log_std)
+    return (-0.5 * z * z - log_std - 0.5 * LOG_2PI).sum(-1)
+
+
+def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+    """Entropy of a diagonal Gaussian with the given log-stds (A,) → scalar (nats)."""
+    return (log_std + 0.5 * (1.0 + LOG_2PI)).sum(-1)
+
+
+def gaussian_kl(mean_p: torch.Tensor, log_std_p: torch.Tensor,
+                mean_q: torch.Tensor, log_std_q: torch.Tensor) -> torch.Tensor:
+    """KL(p || q) of diagonal Gaussians in closed form, summed over action dimensions → (B,)."""
+    var_p, var_q = torch.exp(2 * log_std_p), torch.exp(2 * log_std_q)
+    return (log_std_q - log_std_p + (var_p + (mean_p - mean_q) ** 2) / (2 * var_q) - 0.5).sum(-1)
+
+
+class ActorCritic(nn.Module):
+    """The pair of separate networks PPO trains, plus action sampling."""
+
+    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, cfg: NetworkConfig) -> None:
+        super().__init__()
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+            raise ValueError(f"action_space must be a 1-D Box, got {action_space}")
+        self.action_dim = int(action_space.shape[0])
+        self.policy = PolicyNet(observation_space, self.action_dim, cfg)
+        self.value = ValueNet(observation_space, cfg)
+        self.register_buffer("action_low", torch.as_tensor(action_space.low, dtype=torch.float32))
+        self.register_buffer("action_high", torch.as_tensor(action_space.high, dtype=torch.float32))
+
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        """Observation keys the networks read."""
+        return self.policy.pre.keys
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, torch.Tensor], noise: torch.Tensor | None = None
+            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Sample ``mean + std * noise`` (noise None → the mean, i.e. the deterministic policy).
+
+        Returns (raw action (B, A), log-prob of the raw action (B,), mean (B, A), value (B,)).
+        The raw, unclipped sample is what PPO's ratio uses; the env gets :meth:`clip_action` of it.
+        """
+        mean = self.policy(obs)
+        log_std = self.policy.log_std.expand_as(mean)
+        action = mean if noise is None else mean + torch.exp(log_std) * noise
+        return action, gaussian_log_prob(action, mean, log_std), mean, self.value(obs)
+
+    def clip_action(self, action: torch.Tensor) -> torch.Tensor:
+        """Clip to the action space bounds ([-1, 1] for scannav)."""
+        return torch.maximum(torch.minimum(action, self.action_high), self.action_low)
+
+
+def obs_to_torch(obs: dict[str, np.ndarray], keys: tuple[str, ...]) -> dict[str, torch.Tensor]:
+    """Batched numpy observation dict → dict of tensors (dtype kept: uint8 RGB stays uint8)."""
+    out = {}
+    for key in keys:
+        if key not in obs:
+            raise ValueError(f"observation is missing key '{key}' (has {list(obs)})")
+        out[key] = torch.from_numpy(np.ascontiguousarray(obs[key]))
+    return out

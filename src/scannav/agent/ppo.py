@@ -1,0 +1,167 @@
+"""The PPO update of SCAN, exactly as paper §3 combines it (Schulman et al. 2017, eqs. 7-9).
+
+The loss minimised on each minibatch is::
+
+    L = -L_CLIP + β · KL[π_old || π] + c1 · (V(s) - V_targ)^2 - c2 · S[π]
+
+* ``L_CLIP = mean(min(r A, clip(r, 1 - ε, 1 + ε) A))`` with ``r = π(a|s) / π_old(a|s)``;
+* the KL penalty uses the closed-form KL of the two diagonal Gaussians;
+* S is the policy entropy (state independent here, as the log-std is);
+* β is fixed during an update and adapted once afterwards from the mean KL of
+  the final policy over the whole rollout: doubled if KL > 1.5·d_targ, halved
+  if KL < d_targ/1.5, else unchanged (Schulman et al. 2017, §4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from .config import PPOConfig
+from .networks import ActorCritic, gaussian_entropy, gaussian_kl, gaussian_log_prob
+
+
+def clipped_surrogate(ratio: torch.Tensor, advantages: torch.Tensor, clip_eps: float) -> torch.Tensor:
+    """L_CLIP: mean over the batch of min(r A, clip(r, 1-ε, 1+ε) A) (to be maximised)."""
+    clipped = torch.clamp(ratio, 1.0 - clip_eps, 1.0 + clip_eps)
+    return torch.minimum(ratio * advantages, clipped * advantages).mean()
+
+
+def adapt_kl_beta(beta: float, kl: float, kl_target: float,
+                  beta_min: float = 0.0, beta_max: float = float("inf")) -> float:
+    """Adaptive KL coefficient rule: ×2 if kl > 1.5·target, ÷2 if kl < target/1.5, then clamp."""
+    if not kl_target > 0:
+        raise ValueError(f"kl_target must be > 0, got {kl_target}")
+    if kl > 1.5 * kl_target:
+        beta *= 2.0
+    elif kl < kl_target / 1.5:
+        beta /= 2.0
+    return float(min(max(beta, beta_min), beta_max))
+
+
+@dataclass
+class PPOBatch:
+    """Flattened rollout data (B = number of valid steps)."""
+
+    obs: dict[str, torch.Tensor]
+    """Observations, (B, H, W, C) per key, env dtype."""
+    actions: torch.Tensor
+    """Raw (unclipped) sampled actions, (B, A)."""
+    logprobs: torch.Tensor
+    """log π_old(a|s) of the raw actions, (B,)."""
+    means: torch.Tensor
+    """Action means of π_old, (B, A) (for the exact KL)."""
+    log_std: torch.Tensor
+    """log-std of π_old, (A,)."""
+    advantages: torch.Tensor
+    """GAE advantages, (B,)."""
+    returns: torch.Tensor
+    """Value targets, (B,)."""
+    values: torch.Tensor
+    """V_old(s), (B,) (for explained variance)."""
+
+    @property
+    def size(self) -> int:
+        """B."""
+        return int(self.actions.shape[0])
+
+
+@dataclass
+class UpdateStats:
+    """Diagnostics of one update (averaged over minibatches unless noted)."""
+
+    policy_loss: float
+    """-L_CLIP."""
+    value_loss: float
+    """(V - V_targ)^2."""
+    entropy: float
+    """Policy entropy S, nats."""
+    kl: float
+    """Mean KL[π_old || π_new] over the whole batch after all epochs (drives β)."""
+    kl_beta: float
+    """β after adaptation (the one the next update uses)."""
+    clip_frac: float
+    """Share of samples whose ratio left [1-ε, 1+ε]."""
+    explained_variance: float
+    """1 - Var(R - V_old)/Var(R)."""
+    learning_rate: float
+    """Learning rate used."""
+
+
+def _index_obs(obs: dict[str, torch.Tensor], idx: torch.Tensor) -> dict[str, torch.Tensor]:
+    return {k: v[idx] for k, v in obs.items()}
+
+
+def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: float,
+             cfg: PPOConfig) -> tuple[torch.Tensor, dict[str, float]]:
+    """The minibatch loss -L_CLIP + β·KL + c1·L_VF - c2·S on ``batch[idx]``, and its parts as floats."""
+    obs = _index_obs(batch.obs, idx)
+    mean = model.policy(obs)
+    log_std = model.policy.log_std.expand_as(mean)
+    # The ratio uses the raw (unclipped) sampled actions: clipping happens only in the env.
+    ratio = torch.exp(gaussian_log_prob(batch.actions[idx], mean, log_std) - batch.logprobs[idx])
+    adv = batch.advantages[idx]
+    if cfg.norm_adv and adv.numel() > 1:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    l_clip = clipped_surrogate(ratio, adv, cfg.clip_eps)
+    kl = gaussian_kl(batch.means[idx], batch.log_std.expand_as(mean), mean, log_std).mean()
+    value_loss = ((model.value(obs) - batch.returns[idx]) ** 2).mean()
+    entropy = gaussian_entropy(model.policy.log_std)
+    loss = -l_clip + kl_beta * kl + cfg.vf_coef * value_loss - cfg.ent_coef * entropy
+    with torch.no_grad():
+        parts = {"pl": float(-l_clip), "vl": float(value_loss), "ent": float(entropy), "kl": float(kl),
+                 "cf": float(((ratio - 1.0).abs() > cfg.clip_eps).float().mean())}
+    return loss, parts
+
+
+def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOBatch, kl_beta: float,
+               cfg: PPOConfig, rng: np.random.Generator) -> UpdateStats:
+    """Run ``cfg.update_epochs`` epochs of minibatch Adam steps; returns the stats, with the adapted β.
+
+    Minibatches are shuffled with ``rng`` (the only randomness).
+    """
+    n = batch.size
+    if n == 0:
+        raise ValueError("ppo_update: the batch is empty")
+    n_mb = min(cfg.num_minibatches, n)
+    policy_params = list(model.policy.parameters())
+    value_params = list(model.value.parameters())
+    sums = {"pl": 0.0, "vl": 0.0, "ent": 0.0, "kl": 0.0, "cf": 0.0}
+    count = 0
+    for _ in range(cfg.update_epochs):
+        perm = torch.from_numpy(rng.permutation(n))
+        for mb in torch.tensor_split(perm, n_mb):
+            loss, parts = ppo_loss(model, batch, mb, kl_beta, cfg)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            # The networks are separate (paper §3), so each gets its own norm budget.
+            nn.utils.clip_grad_norm_(policy_params, cfg.max_grad_norm)
+            nn.utils.clip_grad_norm_(value_params, cfg.max_grad_norm)
+            optimizer.step()
+            for k in sums:
+                sums[k] += parts[k]
+            count += 1
+    with torch.no_grad():
+        kl_mean = _batch_kl(model, batch)
+        var_r = float(batch.returns.var()) if n > 1 else 0.0
+        ev = float("nan") if var_r == 0 else 1.0 - float((batch.returns - batch.values).var()) / var_r
+    new_beta = adapt_kl_beta(kl_beta, kl_mean, cfg.kl_target, cfg.kl_beta_min, cfg.kl_beta_max)
+    return UpdateStats(
+        policy_loss=sums["pl"] / count, value_loss=sums["vl"] / count, entropy=sums["ent"] / count,
+        kl=kl_mean, kl_beta=new_beta, clip_frac=sums["cf"] / count, explained_variance=ev,
+        learning_rate=float(optimizer.param_groups[0]["lr"]),
+    )
+
+
+def _batch_kl(model: ActorCritic, batch: PPOBatch, chunk: int = 1024) -> float:
+    """Mean KL[π_old || π] over the whole batch, evaluated in chunks to bound memory."""
+    total = 0.0
+    for start in range(0, batch.size, chunk):
+        idx = torch.arange(start, min(start + chunk, batch.size))
+        mean = model.policy(_index_obs(batch.obs, idx))
+        log_std = model.policy.log_std.expand_as(mean)
+        total += float(gaussian_kl(batch.means[idx], batch.log_std.expand_as(mean), mean, log_std).sum())
+    return total / batch.size

@@ -1,0 +1,283 @@
+"""The SCAN training loop (paper §3, Algorithm 1): rollout → GAE → PPO update, with run folders.
+
+Usage::
+
+    envs = ScanNavVectorEnv(...)          # or make_vector_env([...]) (SAME_STEP autoreset)
+    def load(extra): envs.load_state_dict(extra["env_state"]); return True
+    trainer = Trainer(envs, TrainConfig(...), run_dir="runs/demo", run_config={"env": ...},
+                      extra_state_fn=lambda: {"env_state": envs.state_dict()}, load_extra_state_fn=load)
+    trainer.train()
+    ...
+    trainer = Trainer.resume(envs, "runs/demo")   # continues from the newest checkpoint
+    trainer.train()
+
+Bit-identical resume: the checkpoint holds the model, optimiser, β, counters,
+the numpy Generator and torch RNG states, the current observations and
+episode sums. The envs' own state is opaque to the trainer: it is saved
+through ``extra_state_fn`` (together with e.g. the CSS table) and restored by
+``load_extra_state_fn(extra) -> bool``, which returns True if the envs are now
+exactly where they were at the checkpoint. If it returns False (or is not
+given), the trainer resets the envs with a seed derived from (seed, update)
+and starts fresh episodes; training continues deterministically but not
+bit-identically to an uninterrupted run. In "episode" rollout mode every
+update starts by resetting the envs, so only the CSS-like state matters.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import torch
+from gymnasium.vector import VectorEnv
+
+from .. import runs
+from .config import TrainConfig
+from .networks import ActorCritic
+from .ppo import UpdateStats, ppo_update
+from .rollout import EpisodeRecord, RolloutCollector
+
+ExtraStateFn = Callable[[], dict]
+LoadExtraStateFn = Callable[[dict], bool]
+
+
+class Trainer:
+    """Owns the model, optimiser, RNGs, rollout collector and (optionally) a run folder."""
+
+    def __init__(self, envs: VectorEnv, config: TrainConfig, run_dir: str | Path | None = None, *,
+                 run_config: Mapping[str, Any] | None = None,
+                 extra_state_fn: ExtraStateFn | None = None,
+                 load_extra_state_fn: LoadExtraStateFn | None = None,
+                 _resuming: bool = False) -> None:
+        """Build a fresh run. ``run_dir`` None: no files at all (tests, benchmarks).
+
+        A fresh run refuses an existing ``run_dir`` that already holds checkpoints (use :meth:`resume`).
+        ``run_config`` is any JSON-able dict saved next to the train config (e.g. the env config).
+        """
+        if not isinstance(config, TrainConfig):
+            raise ValueError(f"config must be a TrainConfig, got {type(config).__name__}")
+        self.config = config
+        self.run_config = dict(run_config or {})
+        self.envs = envs
+        self.extra_state_fn = extra_state_fn
+        self.load_extra_state_fn = load_extra_state_fn
+        torch.set_num_threads(config.torch_threads)
+        torch.manual_seed(config.seed)  # weight init; everything later draws from self.rng
+        self.rng = np.random.default_rng(config.seed)
+        self.model = ActorCritic(envs.single_observation_space, envs.single_action_space, config.network)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.ppo.learning_rate,
+                                          eps=config.ppo.adam_eps)
+        self.kl_beta = float(config.ppo.kl_beta_init)
+        self.update = 0
+        self.episodes = 0
+        self.collector = RolloutCollector(envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward)
+        self._needs_reset_seed: int | None = int(self.rng.integers(2**31 - 1))
+        self.run_dir = None if run_dir is None else Path(run_dir)
+        self._writer = None
+        self._episode_log: runs.EpisodeLog | None = None
+        if self.run_dir is not None and not _resuming:
+            if runs.list_checkpoints(self.run_dir):
+                raise ValueError(f"run_dir {self.run_dir} already has checkpoints; use Trainer.resume")
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            runs.write_run_config(self.run_dir, self.resolved_config())
+            self._episode_log = runs.EpisodeLog(self.run_dir / "episodes.csv", config.reward_terms)
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def global_step(self) -> int:
+        """Env steps taken so far, summed over the parallel envs."""
+        return self.collector.global_step
+
+    def resolved_config(self) -> dict[str, Any]:
+        """What config.json holds: {"train": ..., **run_config}."""
+        return {"train": self.config.to_dict(), **self.run_config}
+
+    def train(self, num_updates: int | None = None,
+              callback: Callable[[dict[str, float]], None] | None = None) -> list[UpdateStats]:
+        """Run updates until ``total_env_steps`` is reached, or at most ``num_updates`` more.
+
+        ``callback`` gets each update's metrics (the TensorBoard scalars) for console progress.
+        A checkpoint is written every ``checkpoint_every_updates`` and after the last update.
+        """
+        cfg, stats = self.config, []
+        done = 0
+        while self.global_step < cfg.total_env_steps and (num_updates is None or done < num_updates):
+            stats.append(self._one_update(callback))
+            done += 1
+            if self.run_dir is not None and cfg.checkpoint_every_updates and \
+                    self.update % cfg.checkpoint_every_updates == 0:
+                self.save_checkpoint()
+        if self.run_dir is not None and done and not (
+                cfg.checkpoint_every_updates and self.update % cfg.checkpoint_every_updates == 0):
+            self.save_checkpoint()
+        if self._writer is not None:
+            self._writer.flush()
+        return stats
+
+    def save_checkpoint(self, path: str | Path | None = None) -> Path:
+        """Write a checkpoint (default: ``<run_dir>/checkpoints/ckpt_<update>.pt``, then prune old ones)."""
+        if path is None:
+            if self.run_dir is None:
+                raise ValueError("save_checkpoint: no run_dir and no path given")
+            path = self.run_dir / "checkpoints" / runs.checkpoint_name(self.update)
+        extra = self.extra_state_fn() if self.extra_state_fn is not None else {}
+        if not isinstance(extra, dict):
+            raise ValueError(f"extra_state_fn must return a dict, got {type(extra).__name__}")
+        out = runs.save_checkpoint(path, {
+            "train_config": self.config.to_dict(), "run_config": self.run_config,
+            "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "kl_beta": self.kl_beta,
+            "counters": {"update": self.update, "global_step": self.global_step, "episodes": self.episodes},
+            "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
+            "rollout": {**self.collector.state_dict(), "needs_reset_seed": self._needs_reset_seed},
+            "extra": extra,
+        })
+        if self.run_dir is not None and Path(path).parent == self.run_dir / "checkpoints":
+            runs.prune_checkpoints(self.run_dir, self.config.keep_checkpoints)
+        return out
+
+    @classmethod
+    def resume(cls, envs: VectorEnv, run_dir: str | Path, *, checkpoint: str | Path | None = None,
+               total_env_steps: int | None = None, extra_state_fn: ExtraStateFn | None = None,
+               load_extra_state_fn: LoadExtraStateFn | None = None) -> "Trainer":
+        """Continue a run from ``checkpoint`` (default: its newest). The config comes from the checkpoint;
+        ``total_env_steps`` may extend it. Episodes logged after the checkpoint are dropped from episodes.csv."""
+        run_dir = Path(run_dir)
+        path = Path(checkpoint) if checkpoint is not None else runs.latest_checkpoint(run_dir)
+        data = runs.load_checkpoint(path)
+        try:
+            config = TrainConfig.from_dict(data["train_config"], where=f"{path}: train_config")
+        except ValueError as e:
+            raise runs.CheckpointError(str(e)) from e
+        if total_env_steps is not None:
+            config = TrainConfig.from_dict({**config.to_dict(), "total_env_steps": int(total_env_steps)})
+        self = cls(envs, config, run_dir, run_config=data["run_config"], extra_state_fn=extra_state_fn,
+                   load_extra_state_fn=load_extra_state_fn, _resuming=True)
+        self._load_state(data, path)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        runs.write_run_config(run_dir, self.resolved_config())
+        self._episode_log = runs.EpisodeLog(run_dir / "episodes.csv", config.reward_terms)
+        self._episode_log.truncate_after(self.global_step)
+        return self
+
+    def close(self) -> None:
+        """Close the TensorBoard writer (the envs belong to the caller)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    # ------------------------------------------------------------------ internals
+    def _load_state(self, data: dict[str, Any], path: Path) -> None:
+        try:
+            self.model.load_state_dict(data["model"])
+            self.optimizer.load_state_dict(data["optimizer"])
+        except (RuntimeError, KeyError, ValueError) as e:
+            raise runs.CheckpointError(f"checkpoint {path}: model/optimiser do not fit these envs ({e})") from e
+        self.kl_beta = float(data["kl_beta"])
+        self.update = int(data["counters"]["update"])
+        self.episodes = int(data["counters"]["episodes"])
+        self.rng.bit_generator.state = data["rng"]["numpy"]
+        torch.set_rng_state(data["rng"]["torch"])
+        restored = False
+        if self.load_extra_state_fn is not None:
+            restored = bool(self.load_extra_state_fn(data["extra"]))
+        state = data["rollout"]
+        self.collector.load_state_dict(state, env_restored=restored)
+        if restored:
+            self._needs_reset_seed = state["needs_reset_seed"]
+        else:
+            if self.config.ppo.rollout_mode == "horizon" and state.get("obs") is not None:
+                warnings.warn(f"resume from {path}: env state not restored; starting fresh episodes "
+                              "(training continues, but not bit-identically)", stacklevel=3)
+            self._needs_reset_seed = (self.config.seed * 1_000_003 + self.update) % (2**31 - 1)
+
+    def _lr(self) -> float:
+        p = self.config.ppo
+        if not p.anneal_lr:
+            return p.learning_rate
+        return p.learning_rate * max(0.0, 1.0 - self.global_step / self.config.total_env_steps)
+
+    def _one_update(self, callback: Callable[[dict[str, float]], None] | None) -> UpdateStats:
+        p = self.config.ppo
+        t0 = time.perf_counter()
+        if p.rollout_mode == "horizon" and self._needs_reset_seed is not None:
+            self.collector.reset(self._needs_reset_seed)
+            self._needs_reset_seed = None
+        horizon = p.horizon_steps if p.rollout_mode == "horizon" else None
+        step0 = self.global_step
+        rollout, episodes = self.collector.collect(self.model, self.rng, horizon, p.episode_max_steps)
+        t1 = time.perf_counter()
+        lr = self._lr()
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr
+        stats = ppo_update(self.model, self.optimizer, rollout.to_batch(p.gamma, p.gae_lambda), self.kl_beta,
+                           p, self.rng)
+        self.kl_beta = stats.kl_beta
+        self.update += 1
+        self.episodes += len(episodes)
+        t2 = time.perf_counter()
+        metrics = self._metrics(stats, episodes, (self.global_step - step0) / max(t2 - t0, 1e-9), t1 - t0, t2 - t1)
+        self._log(metrics, episodes)
+        if callback is not None:
+            callback(metrics)
+        return stats
+
+    def _metrics(self, s: UpdateStats, episodes: list[EpisodeRecord], sps: float,
+                 rollout_s: float, update_s: float) -> dict[str, float]:
+        m = {"losses/policy": s.policy_loss, "losses/value": s.value_loss, "losses/entropy": s.entropy,
+             "losses/kl": s.kl, "losses/kl_beta": s.kl_beta, "losses/clip_frac": s.clip_frac,
+             "losses/explained_variance": s.explained_variance, "charts/learning_rate": s.learning_rate,
+             "charts/steps_per_s": sps, "charts/rollout_s": rollout_s, "charts/update_s": update_s,
+             "charts/action_std_mean": float(self.model.policy.log_std.detach().exp().mean()),
+             "charts/update": float(self.update), "charts/global_step": float(self.global_step)}
+        if episodes:
+            m["episode/return"] = float(np.mean([e.ret for e in episodes]))
+            m["episode/length"] = float(np.mean([e.length for e in episodes]))
+            m["episode/success"] = float(np.mean([e.success for e in episodes]))
+            m["episode/crash"] = float(np.mean([e.crash for e in episodes]))
+            m["episode/collision"] = float(np.mean([e.collision for e in episodes]))
+            m["episode/count"] = float(len(episodes))
+            for t in self.config.reward_terms:
+                m[f"reward/{t}"] = float(np.mean([e.terms[t] for e in episodes]))
+            for kind in sorted({e.start_kind for e in episodes if e.start_kind}):
+                m[f"success_by_start/{kind}"] = float(np.mean([e.success for e in episodes if e.start_kind == kind]))
+        return m
+
+    def _log(self, metrics: dict[str, float], episodes: list[EpisodeRecord]) -> None:
+        if self.run_dir is None:
+            return
+        if self._episode_log is not None:
+            self._episode_log.append(
+                {"global_step": e.global_step, "env_index": e.env_index, "return": e.ret, "length": e.length,
+                 **{f"reward_{t}": e.terms[t] for t in self.config.reward_terms},
+                 "success": e.success, "crash": e.crash, "collision": e.collision, "start_kind": e.start_kind}
+                for e in episodes)
+        if self.update % self.config.log_every_updates == 0:
+            writer = self._get_writer()
+            for k, v in metrics.items():
+                writer.add_scalar(k, v, self.global_step)
+
+    def _get_writer(self):
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter  # imported lazily: it is slow to import
+            assert self.run_dir is not None
+            # purge_step drops events an interrupted run wrote after the checkpoint we resumed from.
+            purge = self.global_step + 1 if self.global_step else None
+            self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=purge)
+        return self._writer
+
+
+def load_policy(path: str | Path, observation_space, action_space) -> tuple[ActorCritic, TrainConfig]:
+    """Load a checkpoint's networks for evaluation/export (CheckpointError if the file is bad or does not fit)."""
+    data = runs.load_checkpoint(path)
+    config = TrainConfig.from_dict(data["train_config"], where=f"{path}: train_config")
+    model = ActorCritic(observation_space, action_space, config.network)
+    try:
+        model.load_state_dict(data["model"])
+    except RuntimeError as e:
+        raise runs.CheckpointError(f"checkpoint {path}: model does not fit the given spaces ({e})") from e
+    model.eval()
+    return model, config
