@@ -36,7 +36,7 @@ class NetworkConfig:
     """Channels of the first convolution, which is followed by a residual block."""
     conv1_kernel: int = 5
     """Kernel size (pixels) of the first convolution (padding kernel // 2)."""
-    conv1_stride: int = 2
+    conv1_stride: int = 4
     """Stride of the first convolution. 4 (64 px → 16 px) measured ~4x cheaper per PPO update on the
     2-core CPU (0.59 s vs 2.3 s per 256-sample RGB-D 64x64 minibatch, machine under load)."""
     conv2_channels: int = 32

@@ -36,7 +36,7 @@ from gymnasium import spaces
 from .. import runs
 from ..runs import CheckpointError
 from .config import NetworkConfig, TrainConfig
-from .networks import OBS_KEYS, ActorCritic, obs_to_torch
+from .networks import OBS_KEYS, ActorCritic, obs_to_torch, trunk_output_hw
 
 PolicyFn = Callable[[dict, dict], np.ndarray]
 """(observation, info) -> action (3,), the type :func:`scannav.eval.episodes.fly_episode` flies."""
@@ -45,14 +45,9 @@ ACTION_DIM = 3
 _CHANNELS_TO_KEYS = {1: ("depth",), 3: ("rgb",), 4: ("rgb", "depth")}
 
 
-def _conv_out(n: int, k: int, s: int, p: int) -> int:
-    return (n + 2 * p - k) // s + 1
-
-
-def trunk_cells(height_px: int, width_px: int) -> int:
-    """Spatial cells after the trunk's conv 5x5/2 (pad 2) and conv 3x3/2 (pad 1), as in networks.ConvTrunk."""
-    h = _conv_out(_conv_out(height_px, 5, 2, 2), 3, 2, 1)
-    w = _conv_out(_conv_out(width_px, 5, 2, 2), 3, 2, 1)
+def trunk_cells(height_px: int, width_px: int, network: NetworkConfig | None = None) -> int:
+    """Spatial cells after the conv trunk (see :func:`scannav.agent.networks.trunk_output_hw`)."""
+    h, w = trunk_output_hw(height_px, width_px, network or NetworkConfig())
     return h * w
 
 

@@ -154,13 +154,22 @@ class TaskBatch:
         self.render()
 
     # -- stepping ----------------------------------------------------------------
-    def render(self, with_ids: bool = False):
-        """Render every env's onboard camera; applies the optional noise model."""
-        frame = self.world.render(self.camera, with_ids=with_ids)
+    def render(self, idx: np.ndarray | None = None, with_ids: bool = False):
+        """Render the onboard cameras of envs ``idx`` (default: all) into :attr:`frame`; applies the optional noise."""
+        w = self.world
+        if idx is None or self.frame is None:
+            frame = w.render(self.camera, with_ids=with_ids)
+            if self.cfg.noise.enabled:
+                frame.depth_m, frame.rgb = apply_noise(frame.depth_m, frame.rgb, self.cfg.noise, self.rngs[0])
+            self.frame = frame
+            return frame
+        # Only the envs that were just reset need a new first observation.
+        sub = self.camera.render(w.pos_world_m[idx], w.rot_world_body[idx], w.mover_offsets_m()[idx], with_ids=with_ids)
         if self.cfg.noise.enabled:
-            frame.depth_m, frame.rgb = apply_noise(frame.depth_m, frame.rgb, self.cfg.noise, self.rngs[0])
-        self.frame = frame
-        return frame
+            sub.depth_m, sub.rgb = apply_noise(sub.depth_m, sub.rgb, self.cfg.noise, self.rngs[0])
+        self.frame.depth_m[idx] = sub.depth_m
+        self.frame.rgb[idx] = sub.rgb
+        return self.frame
 
     def step(self, actions: np.ndarray) -> StepOut:
         """Advance all envs one high-level action; the caller resets finished envs."""

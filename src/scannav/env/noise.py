@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scannav.config import CameraConfig
+
 __all__ = ["NoiseConfig", "apply_noise"]
 
 
@@ -79,6 +81,8 @@ class NoiseConfig:
 
 
 def _check(depth_m, rgb, cfg, rng, max_range_m) -> tuple[np.ndarray, np.ndarray]:
+    if max_range_m is None:
+        max_range_m = CameraConfig().max_range_m
     if not isinstance(cfg, NoiseConfig):
         raise ValueError(f"cfg must be a NoiseConfig, got {type(cfg).__name__}")
     if not isinstance(rng, np.random.Generator):
@@ -97,18 +101,22 @@ def _check(depth_m, rgb, cfg, rng, max_range_m) -> tuple[np.ndarray, np.ndarray]
         raise ValueError(f"rgb must be uint8, got dtype {c.dtype}")
     if not np.isfinite(d).all():
         raise ValueError("depth_m contains NaN or inf")
-    return d, c
+    if d.size and d.max() > max_range_m * (1 + 1e-6):
+        raise ValueError(f"depth_m exceeds max_range_m = {max_range_m}; pass the camera's max_range_m")
+    return d, c, float(max_range_m)
 
 
 def apply_noise(depth_m: np.ndarray, rgb: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator,
-                *, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
+                *, max_range_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Corrupt a batch of frames; returns new ``(depth_m, rgb)`` arrays.
 
     ``depth_m`` (B, H, W) float z-depth, m, where ``max_range_m`` means no
-    return (pass ``CameraConfig.max_range_m``); ``rgb`` (B, H, W, 3) uint8.
-    Output depth is float32 in [0, max_range_m] (0 = dropout), rgb uint8.
+    return; ``rgb`` (B, H, W, 3) uint8. Pass the camera's
+    ``CameraConfig.max_range_m``; None means the default camera's range, and a
+    depth beyond it raises. Output depth is float32 in [0, max_range_m]
+    (0 = dropout), rgb uint8.
     """
-    d, c = _check(depth_m, rgb, cfg, rng, max_range_m)
+    d, c, max_range_m = _check(depth_m, rgb, cfg, rng, max_range_m)
     depth = d.astype(np.float32, copy=True)
     out_rgb = c.copy()
     if not cfg.enabled:

@@ -88,7 +88,7 @@ class ScanNavVectorEnv(VectorEnv):
             for i in done_idx:
                 self.task.end_episode(i)
                 self.task.reset(i)
-            self.task.render()
+            self.task.render(done_idx)
             info["final_obs"] = final_obs
             info["final_info"] = final_info
             info["_final_obs"] = done.copy()
