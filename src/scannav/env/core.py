@@ -160,13 +160,13 @@ class TaskBatch:
         if idx is None or self.frame is None:
             frame = w.render(self.camera, with_ids=with_ids)
             if self.cfg.noise.enabled:
-                frame.depth_m, frame.rgb = apply_noise(frame.depth_m, frame.rgb, self.cfg.noise, self.rngs[0])
+                frame.depth_m, frame.rgb = apply_noise(frame.depth_m, frame.rgb, self.cfg.noise, self.rngs[0], max_range_m=self.cfg.world.camera.max_range_m)
             self.frame = frame
             return frame
         # Only the envs that were just reset need a new first observation.
         sub = self.camera.render(w.pos_world_m[idx], w.rot_world_body[idx], w.mover_offsets_m()[idx], with_ids=with_ids)
         if self.cfg.noise.enabled:
-            sub.depth_m, sub.rgb = apply_noise(sub.depth_m, sub.rgb, self.cfg.noise, self.rngs[0])
+            sub.depth_m, sub.rgb = apply_noise(sub.depth_m, sub.rgb, self.cfg.noise, self.rngs[0], max_range_m=self.cfg.world.camera.max_range_m)
         self.frame.depth_m[idx] = sub.depth_m
         self.frame.rgb[idx] = sub.rgb
         return self.frame

@@ -71,12 +71,14 @@ def true_view_clearance(depth_m: np.ndarray, prim_id: np.ndarray, pos_world_m: n
     ids = prim_id.reshape(-1)
     hit = ids >= 0
     sem = np.where(hit, course.geometry.semantic[np.maximum(ids, 0)], -1)
-    floor = sem == SEM_FLOOR
+    pts = origin + (rays * z[:, None]) @ rot_wo.T
+    # A floor-tagged surface counts as floor only below the drone: the underside of the upper
+    # storey's slab, seen from the ground floor, is a ceiling to the drone.
+    floor = (sem == SEM_FLOOR) & (pts[:, 2] < pos_world_m[2] - 0.05)
     obst = hit & ~floor
     if not obst.any():
         return float("inf"), int(floor.sum())
-    pts = origin + (rays[obst] * z[obst, None]) @ rot_wo.T
-    return float(np.linalg.norm(pts - pos_world_m, axis=1).min()), int(floor.sum())
+    return float(np.linalg.norm(pts[obst] - pos_world_m, axis=1).min()), int(floor.sum())
 
 
 def validate(courses: list[Course], frames_per_course: int, seed: int = 0, cam: CameraConfig | None = None,
@@ -110,15 +112,16 @@ def validate(courses: list[Course], frames_per_course: int, seed: int = 0, cam: 
                 c_floor_ok += ang <= 2.0
         tp, fp, fn = tp + c_tp, fp + c_fp, fn + c_fn
         floor_frames, floor_ok = floor_frames + c_floor, floor_ok + c_floor_ok
-        per_course[course.name] = {"frames": len(pos), "true_collisions": c_tp + c_fn, "tp": c_tp, "fp": c_fp,
-                                   "fn": c_fn, "floor_frames": c_floor, "floor_normal_ok": c_floor_ok}
+        per_course[course.name] = {k: int(v) for k, v in {
+            "frames": len(pos), "true_collisions": c_tp + c_fn, "tp": c_tp, "fp": c_fp, "fn": c_fn,
+            "floor_frames": c_floor, "floor_normal_ok": c_floor_ok}.items()}
     return {
         "frames": sum(v["frames"] for v in per_course.values()),
         "precision": tp / max(tp + fp, 1),
         "recall": tp / max(tp + fn, 1),
-        "positives": tp + fn,
-        "negatives": tn + fp,
-        "floor_frames": floor_frames,
+        "positives": int(tp + fn),
+        "negatives": int(tn + fp),
+        "floor_frames": int(floor_frames),
         "floor_normal_within_2deg": floor_ok / max(floor_frames, 1),
         "threshold_m": det_cfg.threshold_m,
         "per_course": per_course,
