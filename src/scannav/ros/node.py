@@ -26,6 +26,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import rospy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -38,6 +39,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from scannav.config import CameraConfig
 
 from . import msgs
+from .cli import add_learn_args, learn_requested
 from .core import HOLD, Command, CoreConfig, PolicyCore
 from .image_codec import decode_depth_m, decode_rgb
 from .safety import SafetyConfig
@@ -93,6 +95,9 @@ class PolicyNode:
         self._thread: threading.Thread | None = None
         self.n_rejected = {"rgb": 0, "depth": 0, "camera_info": 0, "odom": 0}
         """Messages dropped as malformed, per stream (diagnostic counters)."""
+        self.command_listeners: list[Callable[[float, Command], None]] = []
+        """Called with (monotonic time, command) after every published command, holds included
+        (``--learn``: the online learner must see holds, which PolicyCore.listeners do not get)."""
         t = cfg.topics
         self.pub_pose = rospy.Publisher(t.resolve("command_pose"), PoseStamped, queue_size=10)
         self.pub_traj = (rospy.Publisher(t.resolve("command_trajectory"), MultiDOFJointTrajectory, queue_size=10)
@@ -163,6 +168,8 @@ class PolicyNode:
                 cmd = self.core.tick(now)
                 if cmd is not None:
                     self.publish(cmd)
+                    for fn in self.command_listeners:
+                        fn(now, cmd)
             except Exception as e:  # keep flying-or-holding whatever one tick did
                 rospy.logerr(f"tick failed: {type(e).__name__}: {e}")
             next_t = max(next_t + period, now)
@@ -234,12 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hfov", type=float, default=c.camera.hfov_deg, help="field of view the policy was trained with, deg")
     p.add_argument("--max-range", type=float, default=c.camera.max_range_m, help="depth range the policy was trained with, m")
     p.add_argument("--z-max", type=float, default=None, help="ceiling of the flyable space, m (default: --course's, else none)")
-    p.add_argument("--course", default=None, help="take the ceiling from this course (name or YAML)")
+    p.add_argument("--course", default=None,
+                   help="take the ceiling from this course (name or YAML); with --learn also the route/area/goal rewards")
     p.add_argument("--no-detect", action="store_true", help="do not run the onboard obstacle detector")
     p.add_argument("--hold-on-collision", action="store_true", help="hold when the onboard detector flags a collision")
     p.add_argument("--node-name", default="scannav_policy", help="ROS node name (default: scannav_policy)")
     add_topic_args(p, ("rgb", "depth", "camera_info", "odometry", "command_pose", "command_trajectory",
                        "obstacle_distance", "collision", "diagnostics"))
+    add_learn_args(p)  # --learn and its options (scannav.ros.online)
     return p
 
 
@@ -266,14 +275,38 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     cfg = config_from_args(args)
-    policy = load_policy(args.policy, (cfg.core.camera.height_px, cfg.core.camera.width_px))
+    hw = (cfg.core.camera.height_px, cfg.core.camera.width_px)
+    # --- --learn (scannav.ros.online, which needs torch): serve a sampling wrapper, train it in a background thread
+    learn_cfg = learner = None
+    if learn_requested(args):
+        from .online import learner_config_from_args, learner_from_path
+
+        learn_cfg = learner_config_from_args(args)
+    if learn_cfg is not None:
+        learner = learner_from_path(args.policy, args.learn_run_dir, learn_cfg, course=args.course, image_hw=hw,
+                                    log=lambda level, msg: {"error": rospy.logerr, "warn": rospy.logwarn}.get(
+                                        level, rospy.loginfo)(msg))
+        policy = learner.policy
+    else:
+        policy = load_policy(args.policy, hw)
+    # --- end --learn
     rospy.init_node(args.node_name, anonymous=False)
-    node = PolicyNode(policy, cfg).start()
+    node = PolicyNode(policy, cfg)
+    if learner is not None:
+        learner.attach(node.core)
+        node.command_listeners.append(learner.on_command)
+        learner.start()
+        rospy.loginfo(f"scannav online learning: {learn_cfg.horizon_steps} steps per update -> {learner.run_dir}")
+    node.start()
     rospy.core.add_preshutdown_hook(lambda reason: node.hold_now(f"shutdown: {reason}"))
     rospy.loginfo(f"scannav policy node up: {args.policy} -> {cfg.topics.resolve('command_pose')} "
                   f"at {cfg.core.rate_hz} Hz")
     rospy.spin()
     node.shutdown()
+    if learner is not None:
+        saved = learner.close()
+        rospy.loginfo(f"scannav online learning stopped after {len(learner.updates)} updates"
+                      + (f"; checkpoint {saved}" if saved else ""))
     return 0
 
 
