@@ -125,7 +125,7 @@ def test_learns_fly_forward_fake_env():
     # One torch thread: on the shared 2-core machine, 2 intra-op threads under contention were ~15x slower.
     cfg = TrainConfig(seed=0, total_env_steps=8 * 32 * 20, torch_threads=1,
                       ppo=PPOConfig(horizon_steps=32, learning_rate=2e-3, num_minibatches=2, update_epochs=4),
-                      network=NetworkConfig(hidden_units=64))
+                      network=NetworkConfig(hidden_units=64, conv1_stride=2))  # 16 px images: keep 8x8 after conv1
     history: list[dict] = []
     t0 = time.perf_counter()
     Trainer(envs, cfg, None).train(callback=history.append)

@@ -97,7 +97,7 @@ class ResidualBlock(nn.Module):
 
 class ConvTrunk(nn.Module):
     """conv → residual → conv → residual → flatten → fc(hidden) + ReLU (paper §3: two convolutional
-    layers enhanced by residual layers, one hidden layer of 256 ReLU units). Default 5x5/2 then 3x3/2."""
+    layers enhanced by residual layers, one hidden layer of 256 ReLU units). Default 5x5/4 then 3x3/2."""
 
     def __init__(self, in_channels: int, height_px: int, width_px: int, cfg: NetworkConfig) -> None:
         super().__init__()
@@ -148,8 +148,10 @@ class PolicyNet(nn.Module):
         _init_linear(self.mean_head, 0.01)
         self.log_std = nn.Parameter(torch.full((action_dim,), float(cfg.init_log_std)))
 
-    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.mean_head(self.trunk(self.pre(obs)))
+    def forward(self, obs: dict[str, torch.Tensor] | torch.Tensor) -> torch.Tensor:
+        """``obs`` is the raw dict, or a tensor already normalised by :attr:`pre` (the PPO update does that once)."""
+        x = obs if isinstance(obs, torch.Tensor) else self.pre(obs)
+        return self.mean_head(self.trunk(x))
 
 
 class ValueNet(nn.Module):
@@ -162,8 +164,10 @@ class ValueNet(nn.Module):
         self.value_head = nn.Linear(cfg.hidden_units, 1)
         _init_linear(self.value_head, 1.0)
 
-    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.value_head(self.trunk(self.pre(obs))).squeeze(-1)
+    def forward(self, obs: dict[str, torch.Tensor] | torch.Tensor) -> torch.Tensor:
+        """``obs`` is the raw dict, or a tensor already normalised by :attr:`pre`."""
+        x = obs if isinstance(obs, torch.Tensor) else self.pre(obs)
+        return self.value_head(self.trunk(x)).squeeze(-1)
 
 
 def gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:

@@ -14,6 +14,8 @@ The loss minimised on each minibatch is::
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,8 +93,22 @@ class UpdateStats:
     """Learning rate used."""
 
 
-def _index_obs(obs: dict[str, torch.Tensor], idx: torch.Tensor) -> dict[str, torch.Tensor]:
-    return {k: v[idx] for k, v in obs.items()}
+def _index_obs(obs: dict[str, torch.Tensor] | torch.Tensor, idx: torch.Tensor):
+    return obs[idx] if isinstance(obs, torch.Tensor) else {k: v[idx] for k, v in obs.items()}
+
+
+def _normalised_once(model: ActorCritic, batch: PPOBatch) -> PPOBatch:
+    """The batch with its observations normalised once, instead of in every forward pass.
+
+    Both networks normalise identically (same space, same buffers), so one tensor
+    serves every epoch, both networks and the KL pass (~20% of the update's CPU).
+    """
+    pp, pv = model.policy.pre, model.value.pre
+    if pp.keys != pv.keys or not (torch.equal(pp.rgb_scale, pv.rgb_scale) and torch.equal(pp.depth_scale, pv.depth_scale)):
+        return batch
+    with torch.no_grad():
+        x = pp(batch.obs).contiguous(memory_format=torch.channels_last)
+    return dataclasses.replace(batch, obs=x)
 
 
 def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: float,
@@ -127,6 +143,7 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
     if n == 0:
         raise ValueError("ppo_update: the batch is empty")
     n_mb = min(cfg.num_minibatches, n)
+    batch = _normalised_once(model, batch)
     policy_params = list(model.policy.parameters())
     value_params = list(model.value.parameters())
     sums = {"pl": 0.0, "vl": 0.0, "ent": 0.0, "kl": 0.0, "cf": 0.0}
