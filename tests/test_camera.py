@@ -420,15 +420,18 @@ def test_bad_single_inputs_and_out_buffers():
 
 
 if __name__ == "__main__":
-    # Timing snippet (not a test): frames/s for B = 1 and B = 16 on a random course.
+    # Timing snippet (not a test): frames/s for B = 1 and B = 16 on a random course,
+    # Python overhead included. Set NUMBA_NUM_THREADS to choose the thread count.
     import time
+
+    import numba
 
     rng = np.random.default_rng(0)
     g = course_like(rng)
     cam = Camera(g, CFG)
     pos, rot = random_poses(rng, 1024)
     offs = rng.uniform(-1, 1, (1024, g.n_movers, 3))
-    print(f"{g.n} primitives, 64x64, threads={__import__('numba').get_num_threads()}")
+    print(f"{g.n} primitives, 64x64, threads={numba.get_num_threads()}")
     for nb in (1, 16):
         out = cam.render(pos[:nb], rot[:nb], offs[:nb])
         best = 0.0

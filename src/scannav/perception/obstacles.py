@@ -49,8 +49,8 @@ class DetectorConfig:
     """Range-growing part: tolerance = inlier_tol_m + this * z^2 (z = pixel z-depth, m), as the Kinect-like depth noise sigma grows with z^2 (:class:`scannav.env.noise.NoiseConfig`). Near the drone, where collisions are decided, the constant part dominates (5 sigma of the default noise at 1.5 m); a larger value lets far walls' feet join the floor fit (on 900 rendered course frames the floor normal came within 2 degrees in 96% of floor-visible frames with 0.006, 98.6% with 0.002; 98.2% with 0.002 and the default noise)."""
     max_normal_tilt_deg: float = 5.0
     """Accept only floor planes whose normal is within this angle of gravity (from the attitude), degrees."""
-    min_floor_inliers: int = 30
-    """Fewest inliers (counted on the strided RANSAC grid) for a plane to be a floor; fewer means "no floor visible"."""
+    min_floor_inliers: int = 25
+    """Fewest inliers (counted on the strided RANSAC grid) for a plane to be a floor; fewer means "no floor visible". 25 (≈100 px at stride 2) finds floors filling only 2-3 % of the frame: on the 1,200-frame validation it lifts floor-normal accuracy from 98.4 % (at 30) to 99.1 % (seed 0) / 99.6 % (seed 1) with precision/recall unchanged; 20 starts taking clutter box tops for the floor."""
     min_floor_depth_m: float = 0.05
     """A floor lies at least this far below the drone origin, m; hypotheses are drawn only from points this far below. A plane above is a ceiling, not a floor."""
     max_local_tilt_deg: float = 35.0
