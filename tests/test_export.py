@@ -197,7 +197,7 @@ def test_parity_check_catches_a_different_network(exported, tmp_path):
 
 
 def test_weights_only_checkpoint_exports_with_dynamic_image_size(tmp_path):
-    # conv1 stride 2: inference._spec_from_weights infers the cells assuming the 5x5/2, 3x3/2 trunk.
+    # A 16 px rgbd env with conv1 stride 2: the weights alone fix only the trunk cells (4x4).
     cfg = TrainConfig.from_dict({**CFG.to_dict(), "network": {**CFG.to_dict()["network"], "conv1_stride": 2}})
     ckpt, space = _make_checkpoint(tmp_path / "w.pt", "rgbd", describe_space=False, cfg=cfg)
     torch_pol = load_policy(ckpt)

@@ -42,7 +42,7 @@ from torch import nn
 from .. import __version__ as SCANNAV_VERSION
 from .. import runs
 from ..runs import CheckpointError
-from .config import TrainConfig
+from .config import NetworkConfig, TrainConfig
 from .inference import ACTION_DIM, LoadedPolicy, ObsSpec, load_policy, trunk_cells
 from .networks import ActorCritic, obs_to_torch
 
@@ -143,11 +143,17 @@ def _check_out_path(out_path: str | Path) -> Path:
     return out
 
 
+def _network(policy) -> NetworkConfig | None:
+    """The trunk config a policy was trained with (sizes images for weights-only specs)."""
+    tc = getattr(policy, "train_config", None)
+    return tc.network if tc is not None else None
+
+
 def _export_graph(policy: LoadedPolicy, opset: int):
     import onnx
 
     spec = policy.spec
-    space = spec.space()
+    space = spec.space(_network(policy))
     keys = spec.keys
     graph = _PolicyMeanGraph(policy.model, keys).eval()
     example = tuple(torch.zeros((1,) + space.spaces[k].shape, dtype=torch.uint8 if k == "rgb" else torch.float32)
@@ -212,10 +218,11 @@ def _set_metadata(model, meta: dict[str, str]) -> None:
 
 # --------------------------------------------------------------------------- parity
 
-def parity_inputs(spec: ObsSpec, rng: np.random.Generator, batch: int = 6) -> dict[str, np.ndarray]:
+def parity_inputs(spec: ObsSpec, rng: np.random.Generator, batch: int = 6,
+                  network: NetworkConfig | None = None) -> dict[str, np.ndarray]:
     """Raw observations for the parity check: random, plus the extremes (uint8 0 and 255; depth 0, the
     camera range and beyond it, where the graph's clamp must act) in the first rows of the batch."""
-    space = spec.space()
+    space = spec.space(network)
     obs: dict[str, np.ndarray] = {}
     for k in spec.keys:
         shape = (batch,) + space.spaces[k].shape
@@ -249,7 +256,7 @@ def check_parity(onnx_model: bytes | str | Path, policy: LoadedPolicy, tol: floa
     sess = _session(onnx_model, intra_op_threads=1, where="exported graph")
     worst, n = 0.0, 0
     for batch in (6, 1):  # 1 as well: the batch axis really is dynamic
-        obs = parity_inputs(policy.spec, rng, batch)
+        obs = parity_inputs(policy.spec, rng, batch, _network(policy))
         mean_ref = torch_mean(policy, obs)
         act_ref = np.clip(mean_ref, policy.model.action_low.numpy(), policy.model.action_high.numpy())
         mean_onnx, act_onnx = sess.run(list(OUTPUT_NAMES), {k: obs[k] for k in policy.spec.keys})
@@ -325,7 +332,7 @@ class OnnxPolicy:
             self.log_std = np.asarray(meta["log_std"], dtype=np.float32)
             self.action_low = np.asarray(meta["action_low"], dtype=np.float32)
             self.action_high = np.asarray(meta["action_high"], dtype=np.float32)
-            cells = trunk_cells(h, w) if h is not None else int(meta["feature_cells"])
+            cells = int(meta["feature_cells"]) if "feature_cells" in meta else trunk_cells(h, w)
             self.spec = ObsSpec(keys, h, w, cells, None if rng_m is None else float(rng_m))
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"ONNX file {self.path}: metadata incomplete or malformed ({e!r})") from None

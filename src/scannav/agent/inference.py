@@ -71,13 +71,16 @@ class ObsSpec:
         """The env ``obs_mode`` giving these keys."""
         return {("depth",): "depth", ("rgb",): "rgb", ("rgb", "depth"): "rgbd"}[self.keys]
 
-    def space(self) -> spaces.Dict:
-        """An observation space matching the spec (the exact size, or one with the same feature cells)."""
+    def space(self, network: NetworkConfig | None = None) -> spaces.Dict:
+        """An observation space matching the spec (the exact size, or one with the same feature cells
+        for the trunk of ``network``, default :class:`NetworkConfig`)."""
         h, w = self.height_px, self.width_px
         if h is None or w is None:
             # Any size with the same trunk output fits the weights; pick a square-ish one.
+            net = network or NetworkConfig()
+            stride = net.conv1_stride * net.conv2_stride
             side = max(d for d in range(1, int(math.isqrt(self.cells)) + 1) if self.cells % d == 0)
-            h, w = 4 * side, 4 * (self.cells // side)
+            h, w = stride * side, stride * (self.cells // side)
         sp: dict[str, spaces.Box] = {}
         if "rgb" in self.keys:
             sp["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
@@ -99,7 +102,7 @@ def describe_observation_space(observation_space: spaces.Dict) -> dict[str, Any]
             "max_range_m": spec.max_range_m}
 
 
-def spec_from_space(observation_space: spaces.Dict) -> ObsSpec:
+def spec_from_space(observation_space: spaces.Dict, network: NetworkConfig | None = None) -> ObsSpec:
     """The :class:`ObsSpec` of an env observation space."""
     if not isinstance(observation_space, spaces.Dict):
         raise ValueError(f"observation_space must be a gymnasium Dict space, got {type(observation_space).__name__}")
@@ -108,15 +111,15 @@ def spec_from_space(observation_space: spaces.Dict) -> ObsSpec:
         raise ValueError(f"observation_space has neither 'rgb' nor 'depth' (keys {list(observation_space.spaces)})")
     h, w = observation_space.spaces[keys[0]].shape[:2]
     rng = float(np.max(observation_space.spaces["depth"].high)) if "depth" in keys else None
-    return ObsSpec(keys, int(h), int(w), trunk_cells(int(h), int(w)), rng)
+    return ObsSpec(keys, int(h), int(w), trunk_cells(int(h), int(w), network), rng)
 
 
-def _spec_from_run_config(run_config: dict[str, Any]) -> ObsSpec | None:
+def _spec_from_run_config(run_config: dict[str, Any], network: NetworkConfig | None = None) -> ObsSpec | None:
     d = run_config.get("observation_space")
     if isinstance(d, dict) and "keys" in d:
         keys = tuple(k for k in OBS_KEYS if k in d["keys"])
         h, w = int(d["height_px"]), int(d["width_px"])
-        return ObsSpec(keys, h, w, trunk_cells(h, w), d.get("max_range_m"))
+        return ObsSpec(keys, h, w, trunk_cells(h, w, network), d.get("max_range_m"))
     env = run_config.get("env")
     if isinstance(env, dict) and "obs_mode" in env:
         keys = {"depth": ("depth",), "rgb": ("rgb",), "rgbd": ("rgb", "depth")}.get(env["obs_mode"])
@@ -124,7 +127,7 @@ def _spec_from_run_config(run_config: dict[str, Any]) -> ObsSpec | None:
         if keys is not None and {"width_px", "height_px"} <= set(cam):
             h, w = int(cam["height_px"]), int(cam["width_px"])
             rng = float(cam.get("max_range_m", 10.0)) if "depth" in keys else None
-            return ObsSpec(keys, h, w, trunk_cells(h, w), rng)
+            return ObsSpec(keys, h, w, trunk_cells(h, w, network), rng)
     return None
 
 
@@ -185,7 +188,7 @@ class LoadedPolicy:
         if allow_extra_keys and isinstance(observation_space, spaces.Dict) and \
                 all(k in observation_space.spaces for k in self.spec.keys):
             observation_space = spaces.Dict({k: observation_space.spaces[k] for k in self.spec.keys})
-        env = spec_from_space(observation_space)
+        env = spec_from_space(observation_space, self.train_config.network if self.train_config else None)
         if env.keys != self.spec.keys:
             raise CheckpointError(f"policy {self.source} was trained on {self.spec.describe()} observations, "
                                   f"but the env gives {env.describe()} (keys differ: obs_mode "
@@ -313,10 +316,10 @@ def load_policy(path: str | Path) -> LoadedPolicy:
     state = data["model"]
     if not isinstance(state, dict):
         raise CheckpointError(f"checkpoint {ckpt}: 'model' is not a state dict")
-    spec = _spec_from_run_config(run_config) or _spec_from_weights(state, str(ckpt))
+    spec = _spec_from_run_config(run_config, train_config.network) or _spec_from_weights(state, str(ckpt))
     action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
     try:
-        model = ActorCritic(spec.space(), action_space, train_config.network)
+        model = ActorCritic(spec.space(train_config.network), action_space, train_config.network)
         model.load_state_dict(state)
     except (RuntimeError, ValueError, KeyError) as e:
         first = str(e).splitlines()[0] if str(e) else type(e).__name__
