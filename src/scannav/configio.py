@@ -65,18 +65,18 @@ def _coerce(tp: Any, value: Any, path: str) -> Any:
         return tuple(_coerce(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
     if tp is bool:
         if not isinstance(value, bool):
-            raise ValueError(f"{path}: expected a bool, got {value!r}")
+            raise ValueError(f"{path}: expected bool, got {value!r}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{path}: expected an int, got {value!r}")
+            raise ValueError(f"{path}: expected int, got {value!r}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{path}: expected a number, got {value!r}")
+            raise ValueError(f"{path}: expected float, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ValueError(f"{path}: expected a string, got {value!r}")
+            raise ValueError(f"{path}: expected str, got {value!r}")
         return value
     return value

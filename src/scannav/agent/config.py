@@ -20,9 +20,10 @@ Two rollout modes exist:
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Mapping
+
+from ..configio import config_from_dict, config_to_dict
 
 ROLLOUT_MODES = ("horizon", "episode")
 REWARD_TERMS = ("collision", "area", "goal", "motivation")
@@ -160,54 +161,9 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict (tuples become lists)."""
-        return _jsonable(dataclasses.asdict(self))
+        return config_to_dict(self)
 
     @staticmethod
     def from_dict(data: Mapping[str, Any], where: str = "train config") -> "TrainConfig":
         """Inverse of :meth:`to_dict`; unknown or mistyped keys raise ValueError naming the key path."""
-        return _build(TrainConfig, data, where)
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    return x
-
-
-def _build(cls: type, data: Mapping[str, Any], where: str) -> Any:
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{where}: expected a mapping for {cls.__name__}, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown} for {cls.__name__}")
-    kwargs: dict[str, Any] = {}
-    nested = {"ppo": PPOConfig, "network": NetworkConfig}
-    for name, value in data.items():
-        path = f"{where}.{name}"
-        if cls is TrainConfig and name in nested:
-            kwargs[name] = _build(nested[name], value, path)
-        elif name == "reward_terms":
-            if not isinstance(value, (list, tuple)):
-                raise ValueError(f"{path}: expected a list of strings, got {value!r}")
-            kwargs[name] = tuple(value)
-        else:
-            default = getattr(cls(), name)
-            if isinstance(default, bool):
-                ok = isinstance(value, bool)
-            elif isinstance(default, int):
-                ok = isinstance(value, int) and not isinstance(value, bool)
-            elif isinstance(default, float):
-                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-                value = float(value) if ok else value
-            else:
-                ok = isinstance(value, type(default))
-            if not ok:
-                raise ValueError(f"{path}: expected {type(default).__name__}, got {value!r}")
-            kwargs[name] = value
-    try:
-        return cls(**kwargs)
-    except ValueError as e:
-        raise ValueError(f"{where}: {e}") from e
+        return config_from_dict(TrainConfig, data, where)
