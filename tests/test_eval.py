@@ -226,16 +226,6 @@ def test_incompatible_and_missing_checkpoints_give_clear_errors(tmp_path):
         load_policy_fn(ck, env)
 
 
-def test_onnx_hook_names_the_missing_module(tmp_path):
-    import importlib.util
-
-    if importlib.util.find_spec("scannav.agent.export") is not None:
-        pytest.skip("scannav.agent.export exists: the ONNX path is tested with the exporter")
-    (tmp_path / "p.onnx").write_bytes(b"x")
-    with pytest.raises(ValueError, match="requires scannav.agent.export"):
-        load_policy(tmp_path / "p.onnx")
-
-
 # ----------------------------------------------------------------------------- learning curves
 
 def test_rolling_mean_matches_brute_force():

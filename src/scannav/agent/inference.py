@@ -279,20 +279,11 @@ def _policy_name(ckpt: Path) -> str:
     return ckpt.stem
 
 
-def _load_onnx(path: Path) -> LoadedPolicy:
-    # Hook for the ONNX exporter (another module): it provides load_onnx_policy(path) -> LoadedPolicy-like.
-    import importlib
+def _load_onnx(path: Path):
+    # Imported here: export.py imports this module, and ONNX users should not pay for it otherwise.
+    from .export import load_onnx_policy
 
-    try:
-        export = importlib.import_module(f"{__package__}.export")
-    except ModuleNotFoundError as e:
-        if e.name == f"{__package__}.export":
-            raise ValueError(f"{path}: ONNX support requires scannav.agent.export, which is not installed") from None
-        raise
-    loader = getattr(export, "load_onnx_policy", None)
-    if loader is None:
-        raise ValueError(f"{path}: ONNX support requires scannav.agent.export.load_onnx_policy")
-    return loader(path)
+    return load_onnx_policy(path)
 
 
 def load_policy(path: str | Path) -> LoadedPolicy:
