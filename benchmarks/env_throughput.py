@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "2")
@@ -21,6 +20,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 import numpy as np  # noqa: E402
 
 from scannav.env.scan_env import ScanNavEnv  # noqa: E402
+from scannav.benchinfo import cpu_model  # noqa: E402
 from scannav.env.vector_env import ScanNavVectorEnv  # noqa: E402
 
 
@@ -80,7 +80,7 @@ def main() -> None:
         "steps_per_s_1": round(sps_1, 1), f"steps_per_s_{args.envs}": round(sps_n, 1),
         "steps_per_s_16": round(sps_n, 1) if args.envs == 16 else None,
         "episodes_1": ep_1, "episodes_vec": ep_n, "seconds_per_measurement": seconds,
-        "cpu_count": os.cpu_count(), "machine": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(), "machine": cpu_model(),
     }))
 
 

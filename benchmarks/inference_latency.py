@@ -26,7 +26,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import tempfile
 import time
 import warnings
@@ -38,6 +37,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
+from scannav.benchinfo import cpu_model  # noqa: E402
 from scannav.agent.config import NetworkConfig  # noqa: E402
 from scannav.agent.export import export_onnx, load_onnx_policy  # noqa: E402
 from scannav.agent.inference import random_init_policy  # noqa: E402
@@ -45,17 +45,6 @@ from scannav.agent.networks import obs_to_torch  # noqa: E402
 
 TARGET_MS = 0.3
 PAPER_MS = 40.0
-
-
-def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (Linux), else platform.processor()."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def make_space(obs: str, size_px: int, max_range_m: float = 10.0) -> spaces.Dict:

@@ -50,7 +50,6 @@ import os
 import platform
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "2")
@@ -60,6 +59,7 @@ import torch  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
 from scannav.agent.config import NetworkConfig, PPOConfig, TrainConfig  # noqa: E402
+from scannav.benchinfo import cpu_model  # noqa: E402
 from scannav.agent.networks import ActorCritic, ConvTrunk, ObsPreprocessor, obs_to_torch  # noqa: E402
 from scannav.agent.ppo import PPOBatch, ppo_update  # noqa: E402
 from scannav.agent.trainer import Trainer  # noqa: E402
@@ -370,17 +370,6 @@ class CeilingRunner(_Runner):
 
 
 # ---------------------------------------------------------------------------------------------- driver
-def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (Linux), else platform.processor()."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
-
-
 def run(s: BenchSettings, with_sb3: bool = True) -> dict[str, Any]:
     """All three measurements, timed updates interleaved round by round; returns the JSON line's content."""
     load_before = os.getloadavg()[0]

@@ -10,13 +10,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 
 import numpy as np  # noqa: E402
 
+from scannav.benchinfo import cpu_model  # noqa: E402
 from scannav.config import WorldConfig  # noqa: E402
 from scannav.eval.scripted import RouteFollower  # noqa: E402
 from scannav.sensors.camera import Camera  # noqa: E402
@@ -88,7 +88,7 @@ def main() -> None:
         "speedup_vs_mj_multiray": round(max(fps_1, fps_16) / mj, 1),
         "speedup_1_vs_mj_multiray": round(fps_1 / mj, 1),
         "cpu_count": os.cpu_count(),
-        "machine": platform.processor() or platform.machine(),
+        "machine": cpu_model(),
         "seconds_per_measurement": seconds,
     }
     print(f"scannav step+render  1 world : {fps_1:10.0f} frames/s")

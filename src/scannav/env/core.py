@@ -157,18 +157,18 @@ class TaskBatch:
     def render(self, idx: np.ndarray | None = None, with_ids: bool = False):
         """Render the onboard cameras of envs ``idx`` (default: all) into :attr:`frame`; applies the optional noise."""
         w = self.world
-        if idx is None or self.frame is None:
-            frame = w.render(self.camera, with_ids=with_ids)
-            if self.cfg.noise.enabled:
-                frame.depth_m, frame.rgb = apply_noise(frame.depth_m, frame.rgb, self.cfg.noise, self.rngs[0], max_range_m=self.cfg.world.camera.max_range_m)
-            self.frame = frame
-            return frame
-        # Only the envs that were just reset need a new first observation.
-        sub = self.camera.render(w.pos_world_m[idx], w.rot_world_body[idx], w.mover_offsets_m()[idx], with_ids=with_ids)
+        full = idx is None or self.frame is None
+        sel = slice(None) if full else idx  # after resets, only those envs need a new first observation
+        frame = self.camera.render(w.pos_world_m[sel], w.rot_world_body[sel], w.mover_offsets_m()[sel],
+                                   with_ids=with_ids)
         if self.cfg.noise.enabled:
-            sub.depth_m, sub.rgb = apply_noise(sub.depth_m, sub.rgb, self.cfg.noise, self.rngs[0], max_range_m=self.cfg.world.camera.max_range_m)
-        self.frame.depth_m[idx] = sub.depth_m
-        self.frame.rgb[idx] = sub.rgb
+            frame.depth_m, frame.rgb = apply_noise(frame.depth_m, frame.rgb, self.cfg.noise, self.rngs[0],
+                                                   max_range_m=self.cfg.world.camera.max_range_m)
+        if full:
+            self.frame = frame
+        else:
+            self.frame.depth_m[idx] = frame.depth_m
+            self.frame.rgb[idx] = frame.rgb
         return self.frame
 
     def step(self, actions: np.ndarray) -> StepOut:

@@ -73,7 +73,6 @@ class ScanNavVectorEnv(VectorEnv):
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")
         out = self.task.step(a)
-        n = self.num_envs
         info: dict[str, Any] = {f"reward/{t}": out.terms[t].copy() for t in R.TERMS}
         info.update(collision=out.collision.copy(), crash=out.crash.copy(), success=out.success.copy(),
                     obstacle_distance_m=out.obstacle_distance_m.copy())
@@ -94,7 +93,6 @@ class ScanNavVectorEnv(VectorEnv):
             info["_final_obs"] = done.copy()
             info["_final_info"] = done.copy()
         info.update(self._pose_info())
-        assert len(done) == n
         return self._obs(), out.reward.astype(np.float64), out.terminated.copy(), out.truncated.copy(), info
 
     def state_dict(self) -> dict:
