@@ -58,9 +58,9 @@ def test_oracle_route_follower_succeeds_every_time(course):
     dt = env.cfg.world.flight.action_period_s
     assert res.mean_time_to_goal_s == pytest.approx(np.mean([r.length for r in recs]) * dt)
     # Every episode starts from the course start (paper: "starting from the beginning of the environment").
-    start = np.asarray(env.course.start.region.center_m)
+    lo, hi = np.asarray(env.course.start.region.lo_m), np.asarray(env.course.start.region.hi_m)
     for r in recs:
-        np.testing.assert_allclose(r.path_world_m[0], start, atol=1e-9)
+        assert (r.path_world_m[0] >= lo - 1e-9).all() and (r.path_world_m[0] <= hi + 1e-9).all()
 
 
 def test_full_gas_turning_into_a_wall_never_succeeds():

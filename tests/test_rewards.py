@@ -35,8 +35,8 @@ def test_goal_term():
 def test_motivation_forward_positive_backward_negative():
     fwd = R.motivation_reward(2.0, 2.5, CFG)
     back = R.motivation_reward(2.5, 2.0, CFG)
-    assert fwd == pytest.approx(0.05)
-    assert back == pytest.approx(-0.05)
+    assert fwd == pytest.approx(0.5)  # 1.0 per metre x 0.5 m
+    assert back == pytest.approx(-0.5)
     assert R.motivation_reward(1.0, 1.0, CFG) == 0.0
     # Potential-based: a round trip earns exactly nothing.
     assert R.motivation_reward(0, 3, CFG) + R.motivation_reward(3, 0, CFG) == 0.0

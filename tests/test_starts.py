@@ -90,10 +90,21 @@ def test_rsp_starts_are_collision_free_and_spread():
 
 def test_mode_d_is_course_start_and_deterministic():
     course = _course()
-    s = StartSampler(course, StartConfig(mode="D"))
+    s = StartSampler(course, StartConfig(mode="D", d_fixed=True))
     st = s.sample(np.random.default_rng(0))
     np.testing.assert_allclose(st.pos_world_m, [1.0, 0.0, 1.5])
     assert st.kind == "D" and st.subset == -1
+    # Default D: uniform in the start region, heading within the jitter; seeded.
+    cfg = StartConfig(mode="D")
+    draws = [StartSampler(course, cfg).sample(np.random.default_rng(k)) for k in range(200)]
+    pos = np.array([d.pos_world_m for d in draws])
+    lo, hi = np.asarray(course.start.region.lo_m), np.asarray(course.start.region.hi_m)
+    assert (pos >= lo).all() and (pos <= hi).all()
+    assert (pos.max(0) - pos.min(0) > 0.8 * (hi - lo)).all()  # spans the region
+    yaw = np.array([d.yaw_rad for d in draws]) - course.start.yaw_rad
+    assert np.abs(yaw).max() <= cfg.d_yaw_jitter_rad and yaw.std() > 0.3 * cfg.d_yaw_jitter_rad
+    again = StartSampler(course, cfg).sample(np.random.default_rng(3))
+    np.testing.assert_array_equal(again.pos_world_m, draws[3].pos_world_m)
     a = StartSampler(course, StartConfig(mode="RSP")).sample(np.random.default_rng(7))
     b = StartSampler(course, StartConfig(mode="RSP")).sample(np.random.default_rng(7))
     np.testing.assert_array_equal(a.pos_world_m, b.pos_world_m)

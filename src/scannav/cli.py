@@ -72,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
 def _load_extras() -> None:
     import importlib
 
-    for mod in ("scannav.cli_train", "scannav.cli_eval", "scannav.cli_export", "scannav.ros.cli"):
+    for mod in ("scannav.cli_train", "scannav.cli_eval", "scannav.cli_export", "scannav.cli_ship",
+                "scannav.cli_ablate", "scannav.cli_report", "scannav.ros.cli"):
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError as e:

@@ -211,8 +211,35 @@ def _policy_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs-dir", default="runs", help="where run names are looked up (default: runs)")
 
 
+def cmd_watch(args) -> int:
+    from .eval.watch import WatchConfig, watch, watch_once
+
+    _torch_threads()
+    run_dir = resolve_run_path(args.run, args.runs_dir)
+    cfg = WatchConfig(episodes=args.episodes, seed=args.seed, every_s=args.every)
+    if args.once:
+        row = watch_once(run_dir, cfg)
+        print(row if row is not None else f"{run_dir}: no new checkpoint")
+        return 0
+    try:
+        watch(run_dir, cfg, until_step=args.until_step, log=lambda m: print(m, flush=True))
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
 def register(sub) -> None:
-    """Add ``eval``, ``plot`` and ``play`` to the ``scannav`` sub-command parser."""
+    """Add ``eval``, ``plot``, ``play`` and ``watch`` to the ``scannav`` sub-command parser."""
+    w = sub.add_parser("watch", help="evaluate a training run's new checkpoints from the course start (evals.csv)")
+    w.add_argument("run", help="run folder or run name under --runs-dir")
+    w.add_argument("--episodes", type=int, default=20, help="episodes per checkpoint (default: 20)")
+    w.add_argument("--seed", type=int, default=10_000, help="first episode seed (default: 10000)")
+    w.add_argument("--every", type=float, default=120.0, help="seconds between looks (default: 120)")
+    w.add_argument("--until-step", type=int, help="stop after a checkpoint at or past this env step")
+    w.add_argument("--once", action="store_true", help="evaluate the newest checkpoint once and exit")
+    w.add_argument("--runs-dir", default="runs", help="where run names are looked up (default: runs)")
+    w.set_defaults(func=cmd_watch)
+
     e = sub.add_parser("eval", help="success rate from the course start (paper Table 1) and trajectory figures")
     _policy_args(e)
     e.add_argument("--course", action="append",

@@ -124,7 +124,7 @@ def _train_loop(trainer, run_dir: Path, no_progress: bool) -> int:
     metrics: dict = {}
     try:
         while trainer.global_step < total and not stop["flag"]:
-            if not trainer.train(num_updates=1, callback=metrics.update):
+            if not trainer.train(num_updates=1, callback=metrics.update, final_checkpoint=False):
                 break
             bar.update(trainer.global_step - last)
             last = trainer.global_step

@@ -96,11 +96,13 @@ class Trainer:
         return {"train": self.config.to_dict(), **self.run_config}
 
     def train(self, num_updates: int | None = None,
-              callback: Callable[[dict[str, float]], None] | None = None) -> list[UpdateStats]:
+              callback: Callable[[dict[str, float]], None] | None = None,
+              final_checkpoint: bool = True) -> list[UpdateStats]:
         """Run updates until ``total_env_steps`` is reached, or at most ``num_updates`` more.
 
         ``callback`` gets each update's metrics (the TensorBoard scalars) for console progress.
-        A checkpoint is written every ``checkpoint_every_updates`` and after the last update.
+        A checkpoint is written every ``checkpoint_every_updates`` and, if ``final_checkpoint``,
+        after the last update (a caller stepping one update at a time passes False and saves itself).
         """
         cfg, stats = self.config, []
         done = 0
@@ -110,7 +112,7 @@ class Trainer:
             if self.run_dir is not None and cfg.checkpoint_every_updates and \
                     self.update % cfg.checkpoint_every_updates == 0:
                 self.save_checkpoint()
-        if self.run_dir is not None and done and not (
+        if self.run_dir is not None and done and final_checkpoint and not (
                 cfg.checkpoint_every_updates and self.update % cfg.checkpoint_every_updates == 0):
             self.save_checkpoint()
         if self._writer is not None:

@@ -35,8 +35,15 @@ class RewardConfig:
     """Reward for entering each next area for the first time in the episode (paper: +1)."""
     goal: float = 5.0
     """Reward for reaching the goal region (paper: +5)."""
-    motivation_per_m: float = 0.1
-    """Motivation reward per metre of progress along the route (negative when regressing)."""
+    motivation_per_m: float = 1.0
+    """Motivation reward per metre of progress along the route (negative when regressing).
+
+    1.0 rather than the 0.1 of the first version: at 0.1 (at most 0.06 per
+    action) a policy trained on the static course learned to hover in front
+    of the first window wall until the step limit, because hovering never
+    risks the -1; at 1.0 a full-gas step earns 0.6, still below the area and
+    goal rewards, and stalling costs real return (see REPORT.md).
+    """
 
 
 def collision_reward(collision: bool, cfg: RewardConfig) -> float:

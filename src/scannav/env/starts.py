@@ -1,7 +1,11 @@
 """Start-state samplers: the course start D, RSP and CSS (paper §3.1).
 
-* **D** - the MDP's initial-state distribution: the centre of the course's
-  start region, with its heading.
+* **D** - the MDP's initial-state distribution: a uniform position in the
+  course's start region and its heading plus a small uniform jitter
+  (``d_yaw_jitter_rad``). The paper's "beginning of the environment" is a
+  place, not a point; a fixed point would also make a 100-episode success
+  rate on the static course 0% or 100% for a deterministic policy.
+  ``d_fixed=True`` restores the region's centre and exact heading.
 * **RSP** (Random Starting Position, §3.1.1) - a random collision-free pose
   along the course: a uniform arc length on the route, a random lateral and
   vertical offset, the route's heading plus jitter. Positions too close to
@@ -56,6 +60,10 @@ class StartConfig:
     """RSP re-draws before falling back to the route point itself (which courses keep clear)."""
     end_margin_m: float = 1.5
     """RSP/CSS never start within this arc length of the route's end (the goal), metres."""
+    d_yaw_jitter_rad: float = 0.1
+    """Maximum deviation of a D start's heading from the course start heading, radians."""
+    d_fixed: bool = False
+    """D starts exactly at the start region's centre with its heading (no randomness)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -174,8 +182,11 @@ class StartSampler:
         mode = self.cfg.mode
         if mode == "D":
             st = self.course.start
-            pos = st.region.center_m
-            return StartState(pos, float(st.yaw_rad), "D", -1)
+            if self.cfg.d_fixed:
+                return StartState(np.asarray(st.region.center_m, dtype=np.float64), float(st.yaw_rad), "D", -1)
+            pos = rng.uniform(np.asarray(st.region.lo_m, dtype=np.float64), np.asarray(st.region.hi_m, dtype=np.float64))
+            yaw = float(st.yaw_rad) + rng.uniform(-self.cfg.d_yaw_jitter_rad, self.cfg.d_yaw_jitter_rad)
+            return StartState(pos, yaw, "D", -1)
         if mode == "CSS" and self._next_css:
             self._next_css = False
             k = self.table.argmin()
