@@ -22,6 +22,9 @@ test: $(STAMP)
 	bash scripts/install_ros.sh $(VENV)
 	OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=2 $(PY) -m pytest -q -x -p no:cacheprovider
 
+report: $(STAMP)
+	$(PY) -m scannav report
+
 bench: $(STAMP)
 	$(PY) benchmarks/world_throughput.py --quick
 
