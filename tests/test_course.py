@@ -20,7 +20,7 @@ from scannav.world.geometry import (KIND_BOX, KIND_CYL, SEM_CEILING, SEM_FLOOR, 
 
 DRONE_RADIUS_M = 0.33
 ROUTE_CLEARANCE_M = 0.45
-SHIPPED = ["corridor", "dynamic", "static", "tiny", "unknown"]
+SHIPPED = ["corridor", "dynamic", "slalom", "static", "tiny", "unknown"]
 
 
 @lru_cache(maxsize=None)

@@ -14,6 +14,7 @@ COURSE_IDS = {
     "ScanNav-Unknown-v0": "unknown",
     "ScanNav-Tiny-v0": "tiny",
     "ScanNav-Corridor-v0": "corridor",
+    "ScanNav-Slalom-v0": "slalom",
 }
 """Registered Gymnasium ids and the shipped course each one flies."""
 

@@ -39,8 +39,14 @@ __all__ = ["DetectorConfig", "Detection", "DetectionBatch", "ObstacleDetector", 
 class DetectorConfig:
     """Parameters of the onboard detector (paper §3)."""
 
-    threshold_m: float = 0.6
-    """Collision when the nearest obstacle point is closer than this to the drone centre, m (drone radius 0.33 m plus margin)."""
+    threshold_m: float = 0.45
+    """Collision when the nearest obstacle point is closer than this to the drone centre, m.
+
+    The Pelican's 0.33 m radius plus 0.12 m. The first version used 0.6 m; with it a drone
+    centred in the 1.1 m pipe or a 1.2 m window may stray only ~0.12 m before the frame
+    edges entering the 90 deg view read as a collision, and PPO on the static course stalled
+    at the window walls. At 0.45 m the allowance is ~0.25 m; ground-truth contact (0.33 m)
+    still ends an episode as a crash."""
     n_hypotheses: int = 32
     """RANSAC hypotheses per frame (each the gravity-aligned plane through one point below the drone)."""
     inlier_tol_m: float = 0.03
