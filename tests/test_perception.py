@@ -169,11 +169,11 @@ def test_floor_only_has_no_obstacles():
 
 def test_close_obstacle_is_a_collision_and_threshold_is_configurable():
     rot = rot_rpy()
-    box = (np.array([0.5, -0.5, -1.0]), np.array([0.8, 0.5, 0.5]))
+    box = (np.array([0.4, -0.5, -1.0]), np.array([0.8, 0.5, 0.5]))
     depth, _, _ = render(CAM, rot, [floor(-1.0), box])
     det = ObstacleDetector(CAM).detect(depth, rot)
-    assert det.collision and 0.5 <= det.min_distance_m < 0.52
-    det2 = ObstacleDetector(CAM, DetectorConfig(threshold_m=0.4)).detect(depth, rot)
+    assert det.collision and 0.4 <= det.min_distance_m < 0.42  # default threshold 0.45 m
+    det2 = ObstacleDetector(CAM, DetectorConfig(threshold_m=0.35)).detect(depth, rot)
     assert not det2.collision and det2.min_distance_m == det.min_distance_m
 
 
