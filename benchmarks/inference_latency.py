@@ -9,7 +9,10 @@ observation normalisation included:
   the policy mean network on tensors made with ``torch.from_numpy`` (no copy);
   variants: channels-last weights, oneDNN (mkldnn) off;
 * ``onnx``: the same network exported by :func:`scannav.agent.export.export_onnx`
-  to a temp folder, onnxruntime with ``intra_op_num_threads = 1``;
+  to a temp folder (normalisation folded into the first convolution), in the
+  session :func:`scannav.agent.onnx_policy.load_onnx_policy` makes (one
+  intra-op thread, sequential, all graph optimisations), called through the
+  public ``InferenceSession.run``;
 * ``*_act``: the full ``LoadedPolicy.act`` / ``OnnxPolicy.act`` (shape checks, numpy
   in and out, clipping), what ``scannav eval`` and the ROS node call per frame.
 
@@ -39,9 +42,10 @@ from gymnasium import spaces  # noqa: E402
 
 from scannav.benchinfo import cpu_model  # noqa: E402
 from scannav.agent.config import NetworkConfig  # noqa: E402
-from scannav.agent.export import export_onnx, load_onnx_policy  # noqa: E402
+from scannav.agent.export import export_onnx  # noqa: E402
 from scannav.agent.inference import random_init_policy  # noqa: E402
 from scannav.agent.networks import obs_to_torch  # noqa: E402
+from scannav.agent.onnx_policy import load_onnx_policy  # noqa: E402
 
 TARGET_MS = 0.3
 PAPER_MS = 40.0

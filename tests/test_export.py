@@ -16,6 +16,7 @@ from scannav import __version__, runs
 from scannav.agent import export as E
 from scannav.agent.config import NetworkConfig, PPOConfig, TrainConfig
 from scannav.agent.inference import describe_observation_space, load_policy
+from scannav.agent.onnx_policy import OnnxPolicy
 from scannav.agent.trainer import Trainer
 from scannav.cli import main as cli_main
 from scannav.runs import CheckpointError
@@ -123,7 +124,7 @@ def test_onnx_policy_acts_like_the_checkpoint(exported, mode):
     ckpt, path, space = exported[mode]
     torch_pol, onnx_pol = load_policy(ckpt), E.load_onnx_policy(path)
     via_hook = load_policy(path)  # inference.load_policy routes .onnx here
-    assert isinstance(via_hook, E.OnnxPolicy)
+    assert isinstance(via_hook, OnnxPolicy) and isinstance(onnx_pol, OnnxPolicy)
     assert onnx_pol.spec == torch_pol.spec and onnx_pol.obs_keys == torch_pol.obs_keys
     assert onnx_pol.image_hw == torch_pol.image_hw == (SIZE, SIZE)
     assert onnx_pol.name == torch_pol.name == mode  # the run folder's name
@@ -214,6 +215,7 @@ def test_ros_node_loader_runs_the_export(exported):
 
     ckpt, path, space = exported["rgbd"]
     pol = ros_load(path, image_hw=(SIZE, SIZE))
+    assert isinstance(pol, OnnxPolicy)  # one loader for eval and the node
     assert pol.image_hw == (SIZE, SIZE) and pol.obs_keys == ("rgb", "depth")
     obs = {k: v[3] for k, v in _inputs(space, np.random.default_rng(4), 4).items()}
     np.testing.assert_allclose(check_action(pol.act(obs)), load_policy(ckpt).act(obs), atol=1e-5)
@@ -266,6 +268,63 @@ def test_loader_refuses_corrupt_and_foreign_onnx(tmp_path):
     onnx.save(onnx.helper.make_model(g, opset_imports=[onnx.helper.make_opsetid("", 17)]), tmp_path / "f.onnx")
     with pytest.raises(CheckpointError, match="not a scannav policy export"):
         load_policy(tmp_path / "f.onnx")
+
+
+def _foreign_depth_graph(path, hw=(SIZE, SIZE), metadata=None):
+    """action = clip(mean(depth), -1, 1) * (1, -1, 0.5), a graph that only follows the documented contract."""
+    from onnx import TensorProto, helper
+
+    x = helper.make_tensor_value_info("depth", TensorProto.FLOAT, ["b", *hw, 1])
+    y = helper.make_tensor_value_info("action", TensorProto.FLOAT, ["b", 3])
+    nodes = [helper.make_node("ReduceMean", ["depth"], ["m"], axes=[1, 2, 3], keepdims=0),
+             helper.make_node("Unsqueeze", ["m", "one"], ["m1"]), helper.make_node("Mul", ["m1", "k"], ["action"])]
+    g = helper.make_graph(nodes, "foreign", [x], [y],
+                          initializer=[helper.make_tensor("one", TensorProto.INT64, [1], [1]),
+                                       helper.make_tensor("k", TensorProto.FLOAT, [1, 3], [1.0, -1.0, 0.5])])
+    model = helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    if metadata:
+        helper.set_model_props(model, metadata)
+    onnx.save(model, str(path))
+    return path
+
+
+def test_foreign_graph_following_the_contract_loads_for_eval(tmp_path):
+    pol = load_policy(_foreign_depth_graph(tmp_path / "foreign.onnx"))  # the eval/play loader
+    assert isinstance(pol, OnnxPolicy) and pol.metadata == {} and pol.log_std is None
+    assert pol.obs_keys == ("depth",) and pol.image_hw == (SIZE, SIZE) and pol.name == "foreign"
+    assert pol.spec.keys == ("depth",) and pol.spec.max_range_m is None
+    obs = {"depth": np.full((SIZE, SIZE, 1), 0.4, np.float32)}
+    np.testing.assert_allclose(pol.act(obs), [0.4, -0.4, 0.2], rtol=1e-6)
+    big = {"depth": np.full((2, SIZE, SIZE, 1), 3.0, np.float32)}
+    np.testing.assert_array_equal(pol.act_batch(big), [[1.0, -1.0, 1.0]] * 2)  # clipped to [-1, 1]
+    with pytest.raises(ValueError, match="deterministically only"):
+        pol.act_batch(big, deterministic=False, rng=np.random.default_rng(0))
+    pol.check_compatible(FlyForwardEnv("depth", SIZE, RANGE_M).observation_space)
+    pol.check_compatible(FlyForwardEnv("depth", SIZE, 99.0).observation_space)  # range unknown: not checked
+    with pytest.raises(CheckpointError, match="resolution differs"):
+        pol.check_compatible(FlyForwardEnv("depth", 32, RANGE_M).observation_space)
+    # Dynamic image size: any size runs; only the keys can be checked.
+    dyn = load_policy(_foreign_depth_graph(tmp_path / "dyn.onnx", hw=("h", "w")))
+    assert dyn.image_hw is None
+    np.testing.assert_allclose(dyn.act({"depth": np.full((8, 12, 1), 0.5, np.float32)}), [0.5, -0.5, 0.25])
+    dyn.check_compatible(FlyForwardEnv("depth", 32, RANGE_M).observation_space)
+    with pytest.raises(CheckpointError, match=r"reads \['depth'\], but the env gives \['rgb'\]"):
+        dyn.check_compatible(FlyForwardEnv("rgb", SIZE, RANGE_M).observation_space)
+
+
+def test_scannav_metadata_is_checked_strictly(tmp_path):
+    # Any scannav.* key makes it an export: a wrong format or version is refused, not served as a foreign graph.
+    bad_version = {"scannav.format": json.dumps(E.ONNX_FORMAT), "scannav.format_version": "2"}
+    with pytest.raises(CheckpointError, match="export format version 2"):
+        E.load_onnx_policy(_foreign_depth_graph(tmp_path / "v2.onnx", metadata=bad_version))
+    with pytest.raises(CheckpointError, match="not scannav.format"):
+        E.load_onnx_policy(_foreign_depth_graph(tmp_path / "x.onnx", metadata={"scannav.name": '"x"'}))
+    with pytest.raises(CheckpointError, match="metadata incomplete"):
+        E.load_onnx_policy(_foreign_depth_graph(tmp_path / "m.onnx", metadata={
+            "scannav.format": json.dumps(E.ONNX_FORMAT), "scannav.format_version": "1"}))
+    with pytest.raises(CheckpointError, match="not a scannav policy export"):
+        E.read_onnx_metadata(_foreign_depth_graph(tmp_path / "f.onnx"))
 
 
 def test_cli_export(exported, tmp_path, monkeypatch, capsys):

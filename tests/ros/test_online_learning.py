@@ -30,6 +30,7 @@ import torch
 from scannav.agent.config import PPOConfig, TrainConfig
 from scannav.agent.inference import describe_observation_space, load_policy
 from scannav.agent.trainer import Trainer
+from scannav.env.rewards import RewardConfig
 from scannav.perception.obstacles import Detection
 from scannav.ros.core import FLY, HOLD, Command, StepRecord
 from scannav.ros.cli import add_learn_args
@@ -97,6 +98,10 @@ def run(tmp_path) -> Path:
     return random_init_run(tmp_path / "run")
 
 
+M = RewardConfig().motivation_per_m
+"""Motivation reward per metre of progress (the env default the learner uses)."""
+
+
 def make_learner(run: Path, course=None, **kw) -> OnlineLearner:
     cfg = LearnerConfig(**{"horizon_steps": 1000, "max_step_gap_s": 2.0, **kw})
     return learner_from_path(run, None, cfg, course=course, image_hw=(SIZE, SIZE))
@@ -117,16 +122,16 @@ def test_onboard_rewards_heading_motivation_and_collision_ends_the_episode(run):
     assert learner.process_queued() == 4
     trs = learner.transitions
     assert len(trs) == 3
-    want = [{"collision": 0.0, "area": 0.0, "goal": 0.0, "motivation": 0.1 * 0.4},
-            {"collision": -1.0, "area": 0.0, "goal": 0.0, "motivation": 0.1 * 0.1},
-            {"collision": 0.0, "area": 0.0, "goal": 0.0, "motivation": 0.1 * 0.2}]  # old heading: 0.1*0.2*sin(30)
+    want = [{"collision": 0.0, "area": 0.0, "goal": 0.0, "motivation": M * 0.4},
+            {"collision": -1.0, "area": 0.0, "goal": 0.0, "motivation": M * 0.1},
+            {"collision": 0.0, "area": 0.0, "goal": 0.0, "motivation": M * 0.2}]  # along the old heading
     for tr, w in zip(trs, want):
         assert tr.terms == pytest.approx(w, abs=1e-12)
         assert tr.reward == pytest.approx(sum(w.values()), abs=1e-12)
     assert [tr.terminated for tr in trs] == [False, True, False]
     assert trs[0].next_obs is trs[1].obs and trs[1].next_obs is trs[2].obs
     (ep,) = learner.episodes
-    assert ep["length"] == 2 and ep["return"] == pytest.approx(0.04 + (-1.0 + 0.01)) and ep["collision"]
+    assert ep["length"] == 2 and ep["return"] == pytest.approx(M * 0.4 + (-1.0 + M * 0.1)) and ep["collision"]
     assert ep["reward_collision"] == -1.0 and not ep["success"]
     # Each transition holds what the policy sampled: the raw Gaussian draw, clipped for the node, and its
     # log-density, checked here in closed form with numpy from the network's own mean and std.
@@ -158,7 +163,7 @@ def test_course_rewards_route_progress_area_and_goal(run):
     pilot.fly([8.9, 0.2, 1.5])
     learner.process_queued()
     trs = learner.transitions
-    assert trs[0].terms == pytest.approx({"collision": 0.0, "area": 0.0, "goal": 0.0, "motivation": 0.05}, abs=1e-12)
+    assert trs[0].terms == pytest.approx({"collision": 0.0, "area": 0.0, "goal": 0.0, "motivation": M * 0.5}, abs=1e-12)
     assert trs[1].terms["area"] == 1.0 and trs[1].terms["motivation"] > 0
     assert trs[2].terms["area"] == 0.0 and trs[2].terms["goal"] == 0.0
     assert trs[3].terms["goal"] == 5.0 and trs[3].terminated
@@ -189,7 +194,7 @@ def test_holds_and_gaps_cut_the_step_and_gae_bootstraps_across_the_cut(run):
     np.testing.assert_array_equal(trs[0].next_obs["depth"], o1["depth"])
     np.testing.assert_array_equal(trs[1].obs["depth"], o2["depth"])
     assert trs[2].terminated and trs[2].next_obs is None
-    assert trs[2].terms == pytest.approx({"collision": -1.0, "area": 0.0, "goal": 0.0, "motivation": 0.03})
+    assert trs[2].terms == pytest.approx({"collision": -1.0, "area": 0.0, "goal": 0.0, "motivation": M * 0.3})
     assert len(learner.episodes) == 1 and learner.episodes[0]["length"] == 3
     # GAE: transition 0 is cut (its successor o1 is not transition 1), so it bootstraps from V(o1) alone;
     # 2 is terminal; 3 is the horizon end, bootstrapped from V of the step after it.

@@ -184,7 +184,7 @@ def test_larger_camera_is_fitted_to_the_policy_input(tiny):
 @pytest.mark.parametrize("hold_on_collision", [False, True])
 def test_onboard_collision(tiny, hold_on_collision):
     core = PolicyCore(Scripted(), CoreConfig(rate_hz=5.0, hold_on_collision=hold_on_collision))
-    pose = pose_at(3.0)  # 0.577 m from the pillar surface < 0.6 m threshold
+    pose = pose_at(3.15)  # 0.439 m from the pillar surface < 0.45 m threshold
     assert pillar_distance_m(pose.pos_world_m) < core.cfg.detector.threshold_m
     (t, c), *_ = run(core, Feeder(tiny), 0.0, 0.1, lambda t: pose)
     if hold_on_collision:

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scannav.ros.policy import OnnxPolicy, check_action, load_policy, policy_image_hw, policy_obs_keys
+from scannav.agent.onnx_policy import OnnxPolicy
+from scannav.ros.policy import check_action, load_policy, policy_image_hw, policy_obs_keys
 
 
-def write_onnx(path, h=64, w=64, rgb=True, depth=True, input_names=None):
-    """A tiny graph: action = (mean(depth) / 10, mean(rgb) / 255, -0.5) -- easy to check by hand."""
+def write_onnx(path, h=64, w=64, rgb=True, depth=True, input_names=None, output="action", rgb_float=False):
+    """A tiny graph: ``output`` = (mean(depth) / 10, mean(rgb) / 255, -0.5) -- easy to check by hand."""
     import onnx
     from onnx import TensorProto, helper
 
@@ -24,20 +25,21 @@ def write_onnx(path, h=64, w=64, rgb=True, depth=True, input_names=None):
         nodes.append(helper.make_node("Reshape", ["zero", "s1"], ["p0"]))
     if rgb:
         rn = names.get("rgb", "rgb")
-        inputs.append(helper.make_tensor_value_info(rn, TensorProto.UINT8, [1, h, w, 3]))
+        inputs.append(helper.make_tensor_value_info(rn, TensorProto.FLOAT if rgb_float else TensorProto.UINT8,
+                                                    [1, h, w, 3]))
         nodes += [helper.make_node("Cast", [rn], ["rf"], to=TensorProto.FLOAT),
                   helper.make_node("ReduceMean", ["rf"], ["rm"], keepdims=0),
                   helper.make_node("Div", ["rm", "c255"], ["a1"]), helper.make_node("Reshape", ["a1", "s1"], ["p1"])]
     else:
         nodes.append(helper.make_node("Reshape", ["zero", "s1"], ["p1"]))
     nodes.append(helper.make_node("Reshape", ["mhalf", "s1"], ["p2"]))
-    nodes.append(helper.make_node("Concat", ["p0", "p1", "p2"], ["action"], axis=1))
+    nodes.append(helper.make_node("Concat", ["p0", "p1", "p2"], [output], axis=1))
     consts = [helper.make_tensor("ten", TensorProto.FLOAT, [], [10.0]),
               helper.make_tensor("c255", TensorProto.FLOAT, [], [255.0]),
               helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0]),
               helper.make_tensor("mhalf", TensorProto.FLOAT, [], [-0.5]),
               helper.make_tensor("s1", TensorProto.INT64, [2], [1, 1])]
-    out = helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 3])
+    out = helper.make_tensor_value_info(output, TensorProto.FLOAT, [1, 3])
     graph = helper.make_graph(nodes, "scripted", inputs, [out], initializer=consts)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
     model.ir_version = 8
@@ -67,6 +69,41 @@ def test_onnx_with_foreign_inputs_is_refused(tmp_path):
     p = write_onnx(tmp_path / "x.onnx", rgb=False, input_names={"depth": "image"})
     with pytest.raises(ValueError, match=r"inputs must be named from \('rgb', 'depth'\), got \['image'\]"):
         load_policy(p)
+
+
+def test_foreign_graph_with_action_mean_and_float_rgb_input(tmp_path):
+    # The contract: output 'action' or 'action_mean'; an rgb input typed float gets the raw 0..255 values.
+    pol = load_policy(write_onnx(tmp_path / "m.onnx", output="action_mean", rgb_float=True))
+    assert isinstance(pol, OnnxPolicy) and pol.metadata == {} and pol.max_range_m is None
+    rng = np.random.default_rng(3)
+    obs = {"rgb": rng.integers(0, 256, (64, 64, 3), dtype=np.uint8),
+           "depth": rng.uniform(0, 10, (64, 64, 1)).astype(np.float32)}
+    want = [obs["depth"].mean() / 10, obs["rgb"].mean() / 255, -0.5]
+    np.testing.assert_allclose(pol.act(obs), want, rtol=1e-5)
+    # A non-contiguous view (every other column of a wider frame) is fed as is, with the same result.
+    wide = np.repeat(obs["depth"], 2, axis=1)[:, ::2]
+    assert not wide.flags.c_contiguous
+    np.testing.assert_allclose(pol.act({"rgb": obs["rgb"], "depth": wide}), want, rtol=1e-5)
+    with pytest.raises(ValueError, match="stochastic actions need the log-std"):
+        pol.act(obs, deterministic=False, rng=np.random.default_rng(0))
+
+
+def test_onnx_without_an_action_output_is_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"outputs \['y'\] include neither 'action' nor 'action_mean'"):
+        load_policy(write_onnx(tmp_path / "y.onnx", output="y"))
+
+
+def test_serving_an_onnx_policy_does_not_import_torch(tmp_path):
+    import subprocess
+    import sys
+
+    path = write_onnx(tmp_path / "p.onnx", rgb=False)
+    code = ("import sys, numpy as np; from scannav.ros.policy import load_policy; "
+            f"p = load_policy({str(path)!r}); a = p.act({{'depth': np.ones((64, 64, 1), np.float32)}}); "
+            "print(a.tolist(), 'torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[-1] == "False", out.stdout
 
 
 def test_unknown_missing_and_corrupt_files_are_refused(tmp_path):

@@ -280,8 +280,8 @@ def _policy_name(ckpt: Path) -> str:
 
 
 def _load_onnx(path: Path):
-    # Imported here: export.py imports this module, and ONNX users should not pay for it otherwise.
-    from .export import load_onnx_policy
+    # Imported here: only .onnx files need it (and it imports this module back, lazily, for its spec).
+    from .onnx_policy import load_onnx_policy
 
     return load_onnx_policy(path)
 

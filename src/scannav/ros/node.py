@@ -16,7 +16,9 @@ mode, hold reason, action, reward terms, latency).
 The decisions (freshness watchdog, hold-position, detection, policy,
 waypoint) are in :class:`scannav.ros.core.PolicyCore`; this module only moves
 messages. Malformed messages are logged (throttled) and dropped; the node
-keeps running. On shutdown (SIGINT) it publishes one last hold.
+keeps running. On shutdown (SIGINT, SIGTERM, ``rosnode kill``) it stops
+ticking and publishes one last hold (:meth:`PolicyNode.final_hold`) before
+rospy closes the topics.
 """
 
 from __future__ import annotations
@@ -93,6 +95,8 @@ class PolicyNode:
         self._throttle = _Throttle()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._final_lock = threading.Lock()
+        self._final_done = False
         self.n_rejected = {"rgb": 0, "depth": 0, "camera_info": 0, "odom": 0}
         """Messages dropped as malformed, per stream (diagnostic counters)."""
         self.command_listeners: list[Callable[[float, Command], None]] = []
@@ -207,11 +211,52 @@ class PolicyNode:
                                   hardware_id=self.cfg.topics.mav, values=kv)
         return DiagnosticArray(header=msgs.header(stamp, ""), status=[status])
 
-    def hold_now(self, reason: str) -> None:
-        """Publish a hold at the latest pose at once (used on shutdown)."""
-        pose = self.core.pose
-        if pose is not None:
-            self.publish(Command(HOLD, pose.pos_world_m.copy(), pose.yaw_rad, reason))
+    def final_hold(self, reason: str = "shutdown", drain_s: float = 1.0) -> Command | None:
+        """Stop ticking, publish one last hold, and wait until it has left this process (used on shutdown).
+
+        The tick thread is stopped first, so no waypoint computed meanwhile can
+        follow the hold. The hold point is the latched one when the node is
+        already holding (a drifting estimate must not move it), else the latest
+        odometry pose. rospy hands messages to a per-connection writer thread;
+        this waits (at most ``drain_s`` seconds) until those queues are empty,
+        because rospy closes the sockets right after its shutdown hooks and a
+        message still queued then is lost. Only the first call publishes;
+        returns the hold, or None without odometry (nothing safe to command).
+        """
+        with self._final_lock:
+            if self._final_done:
+                return None
+            self._final_done = True
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        hold = self.core.latch.engage(self.core.pose, reason)  # the tick thread is stopped: the latch is ours
+        if hold is None:
+            return None
+        cmd = Command(HOLD, hold.pos_world_m.copy(), hold.yaw_rad, reason)
+        try:
+            self.publish(cmd)
+        except rospy.ROSException as e:  # topics already closed: say so once instead of a traceback
+            rospy.logerr(f"final hold not sent: {e}")
+            return None
+        for fn in self.command_listeners:
+            try:
+                fn(time.monotonic(), cmd)
+            except Exception as e:  # a listener's bug must not keep the process from exiting
+                rospy.logerr(f"command listener failed on the final hold: {type(e).__name__}: {e}")
+        self._drain(drain_s)
+        return cmd
+
+    def _drain(self, timeout_s: float) -> None:
+        # rospy has no flush(): look at the queue of each QueuedConnection (publishers with a queue_size).
+        deadline = time.monotonic() + timeout_s
+        pubs = [p for p in (self.pub_pose, self.pub_traj, self.pub_dist, self.pub_coll, self.pub_diag) if p]
+        while time.monotonic() < deadline:
+            conns = [c for p in pubs for c in getattr(p.impl, "connections", ())]
+            if not any(getattr(c, "_queue", None) for c in conns):
+                break
+            time.sleep(0.002)
+        time.sleep(0.02)  # the writer thread took the last batch off the queue; let it finish writing
 
     def shutdown(self) -> None:
         """Stop ticking and unregister subscribers and publishers."""
@@ -298,7 +343,11 @@ def main(argv: list[str] | None = None) -> int:
         learner.start()
         rospy.loginfo(f"scannav online learning: {learn_cfg.horizon_steps} steps per update -> {learner.run_dir}")
     node.start()
-    rospy.core.add_preshutdown_hook(lambda reason: node.hold_now(f"shutdown: {reason}"))
+    # The last hold must go out while the topics are still open. rospy.on_shutdown hooks run first in
+    # rospy.signal_shutdown (SIGINT, SIGTERM, rosnode kill, exit), before any of rospy's own teardown. A
+    # preshutdown hook is too late: rospy's registration manager adds one in init_node that unregisters and
+    # closes every topic, and preshutdown hooks run in order, so a publish from ours raises "closed topic".
+    rospy.on_shutdown(lambda: node.final_hold("shutdown"))
     rospy.loginfo(f"scannav policy node up: {args.policy} -> {cfg.topics.resolve('command_pose')} "
                   f"at {cfg.core.rate_hz} Hz")
     rospy.spin()

@@ -12,16 +12,12 @@ A *policy* is any object with
 The node serves the deterministic policy (the Gaussian's mean), as evaluation does.
 
 :func:`load_policy` picks a loader by file suffix: ``.onnx`` →
-:class:`OnnxPolicy` (onnxruntime); ``.pt``/``.pth``/``.ckpt`` or a run folder →
+:func:`scannav.agent.onnx_policy.load_onnx_policy` (onnxruntime; a
+``scannav export`` file or any graph that follows the ONNX contract described
+there and in docs/ros.md); ``.pt``/``.pth``/``.ckpt`` or a run folder →
 :func:`scannav.agent.inference.load_policy` (a scannav training checkpoint,
-see :mod:`scannav.runs`; its ``LoadedPolicy`` already follows this protocol).
+see :mod:`scannav.runs`). Both return objects that follow this protocol.
 Anything else raises ValueError naming the file.
-
-ONNX contract (what ``scannav export`` must write): inputs named ``rgb``
-(N, H, W, 3) uint8 and/or ``depth`` (N, H, W, 1) float32 metres, raw as the
-env emits them (normalisation lives inside the graph); the first output is the
-(N, 3) action mean. An input typed float for ``rgb`` receives the raw 0..255
-values as float32.
 """
 
 from __future__ import annotations
@@ -31,8 +27,9 @@ from typing import Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-OBS_KEYS = ("rgb", "depth")
-"""Observation keys a policy may read, in the env's order."""
+# torch-free: serving an ONNX policy needs numpy and onnxruntime only.
+from scannav.agent.onnx_policy import OBS_KEYS, load_onnx_policy
+
 TORCH_SUFFIXES = (".pt", ".pth", ".ckpt")
 ONNX_SUFFIXES = (".onnx",)
 
@@ -77,36 +74,6 @@ def check_action(action) -> np.ndarray:
     return np.clip(a, -1.0, 1.0)
 
 
-class OnnxPolicy:
-    """An exported policy run by onnxruntime on the CPU (see the ONNX contract in the module doc)."""
-
-    def __init__(self, path: str | Path, intra_op_threads: int = 1):
-        import onnxruntime as ort
-
-        self.path = Path(path)
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = intra_op_threads  # the node shares 2 cores with the detector
-        try:
-            self._sess = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
-        except Exception as e:  # onnxruntime raises its own exception types for bad files
-            raise ValueError(f"policy {self.path}: not a loadable ONNX model ({type(e).__name__}: {e})") from e
-        inputs = {i.name: i for i in self._sess.get_inputs()}
-        unknown = set(inputs) - set(OBS_KEYS)
-        if unknown or not inputs:
-            raise ValueError(f"policy {self.path}: ONNX inputs must be named from {OBS_KEYS}, got {sorted(inputs)}")
-        self.obs_keys = tuple(k for k in OBS_KEYS if k in inputs)
-        self._dtypes = {k: (np.uint8 if inputs[k].type == "tensor(uint8)" else np.float32) for k in self.obs_keys}
-        shape = inputs[self.obs_keys[0]].shape
-        self.image_hw = (shape[1], shape[2]) if all(isinstance(s, int) for s in shape[1:3]) else None
-        self._out = self._sess.get_outputs()[0].name
-
-    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Run the graph on one observation (a batch of 1) and return the (3,) action."""
-        feed = {k: np.ascontiguousarray(obs[k], dtype=self._dtypes[k])[None] for k in self.obs_keys}
-        (out,) = self._sess.run([self._out], feed)
-        return np.asarray(out, dtype=np.float64).reshape(-1)  # check_action validates the shape
-
-
 def smoke_test(policy, image_hw: tuple[int, int], where: str) -> None:
     """Run ``policy`` once on a blank observation of the node's input size; ValueError if it cannot.
 
@@ -135,7 +102,7 @@ def load_policy(path: str | Path, image_hw: tuple[int, int] = (64, 64)) -> Polic
         raise ValueError(f"--policy {p}: no such file")
     suffix = p.suffix.lower()
     if suffix in ONNX_SUFFIXES:
-        policy = OnnxPolicy(p)
+        policy = load_onnx_policy(p)
     elif p.is_dir() or suffix in TORCH_SUFFIXES:
         from scannav.agent.inference import load_policy as load_checkpoint
 
