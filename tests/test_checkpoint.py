@@ -124,10 +124,11 @@ def _assert_same(a: dict, b: dict) -> None:
         assert torch.equal(a[k], b[k]), k
 
 
-def test_two_seeded_trainings_identical_and_seed_matters():
+@pytest.mark.parametrize("bf16", ["off", "on"])
+def test_two_seeded_trainings_identical_and_seed_matters(bf16):
     runs_ = []
     for seed in (7, 7, 8):
-        cfg = TrainConfig.from_dict({**CFG.to_dict(), "seed": seed})
+        cfg = TrainConfig.from_dict({**CFG.to_dict(), "seed": seed, "bf16": bf16})
         tr = Trainer(make_envs(2), cfg, None)
         tr.train(num_updates=2)
         runs_.append(_state(tr))

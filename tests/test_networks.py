@@ -139,3 +139,22 @@ def test_gaussian_helpers_match_torch_distributions():
     x = torch.randn(6, 3, generator=g)
     torch.testing.assert_close(gaussian_log_prob(x, m_p, s_p.expand_as(m_p)), p.log_prob(x).sum(-1))
     torch.testing.assert_close(gaussian_entropy(s_p), p.entropy()[0].sum())
+
+
+def test_bf16_trunk_is_close_to_float32_and_heads_stay_float32():
+    space = _space("rgbd")
+    net = ActorCritic(space, spaces.Box(-1, 1, (3,), np.float32), NetworkConfig())
+    obs = _batch(space, 8)
+    with torch.no_grad():
+        mean32, v32 = net.policy(obs), net.value(obs)
+        net.set_autocast_bf16(True)
+        mean16, v16 = net.policy(obs), net.value(obs)
+        net.set_autocast_bf16(False)
+        again = net.policy(obs)
+    assert mean16.dtype == torch.float32 and v16.dtype == torch.float32
+    assert not torch.equal(mean16, mean32)  # really computed differently
+    scale = float(mean32.abs().max()) + 1e-6
+    assert float((mean16 - mean32).abs().max()) < 0.05 * scale
+    assert float((v16 - v32).abs().max()) < 0.05 * (float(v32.abs().max()) + 1e-6)
+    assert torch.equal(again, mean32)  # the switch is a runtime mode, nothing in the weights changed
+    assert "autocast_bf16" not in "".join(net.state_dict())

@@ -45,6 +45,8 @@ def register(sub) -> None:
     t.add_argument("--vf-coef", type=float, default=0.5, help="c1, value loss weight (default: 0.5)")
     t.add_argument("--checkpoint-every", type=int, default=10, help="checkpoint every K updates (default: 10)")
     t.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+    t.add_argument("--bf16", choices=("auto", "on", "off"), default="off",
+                   help="bfloat16 autocast of the conv trunks while training (default: off; auto = where the CPU has native bf16)")
     t.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: from the route length)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (log lines instead)")
     t.set_defaults(func=cmd_train)
@@ -58,7 +60,7 @@ def build_train_config(args):
                     num_minibatches=args.minibatches, learning_rate=args.lr, gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
-    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, torch_threads=args.threads,
+    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, torch_threads=args.threads, bf16=args.bf16,
                        checkpoint_every_updates=args.checkpoint_every, ppo=ppo)
 
 

@@ -123,6 +123,16 @@ class PPOConfig:
                 raise ValueError(f"PPOConfig.{name} must be >= 0, got {getattr(self, name)}")
 
 
+def cpu_has_native_bf16() -> bool:
+    """True if oneDNN has native bfloat16 kernels on this CPU (AVX512-BF16 or AMX); emulated bf16 is slower."""
+    import torch
+
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """The training loop: length, seeding, threads, checkpoints and logging."""
@@ -145,8 +155,18 @@ class TrainConfig:
     """The PPO update."""
     network: NetworkConfig = field(default_factory=NetworkConfig)
     """The networks."""
+    bf16: str = "off"
+    """Run the convolutional trunks in bfloat16 autocast during training (rollout and update):
+    "on", "off" or "auto" (on where the CPU has native bf16, AVX512-BF16/AMX). Weights, Adam state,
+    heads, losses and exported policies stay float32; only the trunk's convolutions and fc layer
+    compute in bf16. Measured 1.7x less CPU per PPO minibatch on the development Xeon (AMX).
+    Off by default: on the fake-env learning test (lr 2e-3) one seed of three learned less with it
+    (success 0.30 vs 0.85; the other two 0.96 / 0.90 vs 0.86 / 1.0), so it is opt-in until
+    measured on the real courses."""
 
     def __post_init__(self) -> None:
+        if self.bf16 not in ("auto", "on", "off"):
+            raise ValueError(f"TrainConfig.bf16 must be 'auto', 'on' or 'off', got {self.bf16!r}")
         if self.total_env_steps < 1:
             raise ValueError(f"TrainConfig.total_env_steps must be >= 1, got {self.total_env_steps}")
         if self.torch_threads < 1:
@@ -162,6 +182,12 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict (tuples become lists)."""
         return config_to_dict(self)
+
+    def use_bf16(self) -> bool:
+        """Whether training runs the trunks in bf16 (resolves "auto" on this CPU)."""
+        if self.bf16 == "auto":
+            return cpu_has_native_bf16()
+        return self.bf16 == "on"
 
     @staticmethod
     def from_dict(data: Mapping[str, Any], where: str = "train config") -> "TrainConfig":

@@ -110,8 +110,18 @@ class ConvTrunk(nn.Module):
         self.out_hw = (h2, w2)
         self.flat_dim = cfg.conv2_channels * h2 * w2
         self.fc = nn.Linear(self.flat_dim, cfg.hidden_units)
+        self.autocast_bf16 = False
+        """Compute in bfloat16 autocast (the trainer's TrainConfig.bf16); a runtime switch, not saved."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.autocast_bf16:
+            # Only the trunk: the heads, the value regression target and the log-probs stay float32
+            # (bf16 keeps ~3 digits, too coarse for a value of ~20 or a likelihood ratio).
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return self._features(x).float()
+        return self._features(x)
+
+    def _features(self, x: torch.Tensor) -> torch.Tensor:
         x = self.res1(torch.relu(self.conv1(x)))
         x = torch.relu(self.res2(torch.relu(self.conv2(x))))
         return torch.relu(self.fc(torch.flatten(x, 1)))
@@ -200,6 +210,12 @@ class ActorCritic(nn.Module):
         self.value = ValueNet(observation_space, cfg)
         self.register_buffer("action_low", torch.as_tensor(action_space.low, dtype=torch.float32))
         self.register_buffer("action_high", torch.as_tensor(action_space.high, dtype=torch.float32))
+
+    def set_autocast_bf16(self, on: bool) -> "ActorCritic":
+        """Switch both trunks to bf16 autocast (training) or float32 (default; evaluation, export)."""
+        self.policy.trunk.autocast_bf16 = bool(on)
+        self.value.trunk.autocast_bf16 = bool(on)
+        return self
 
     @property
     def obs_keys(self) -> tuple[str, ...]:

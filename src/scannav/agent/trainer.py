@@ -68,6 +68,8 @@ class Trainer:
         torch.manual_seed(config.seed)  # weight init; everything later draws from self.rng
         self.rng = np.random.default_rng(config.seed)
         self.model = ActorCritic(envs.single_observation_space, envs.single_action_space, config.network)
+        self.bf16 = config.use_bf16()
+        self.model.set_autocast_bf16(self.bf16)  # rollout and update alike, so PPO's ratio starts at 1
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.ppo.learning_rate,
                                           eps=config.ppo.adam_eps)
         self.kl_beta = float(config.ppo.kl_beta_init)
@@ -234,6 +236,7 @@ class Trainer:
              "losses/explained_variance": s.explained_variance, "charts/learning_rate": s.learning_rate,
              "charts/steps_per_s": sps, "charts/rollout_s": rollout_s, "charts/update_s": update_s,
              "charts/action_std_mean": float(self.model.policy.log_std.detach().exp().mean()),
+             "charts/bf16": float(self.bf16),
              "charts/update": float(self.update), "charts/global_step": float(self.global_step)}
         if episodes:
             m["episode/return"] = float(np.mean([e.ret for e in episodes]))
