@@ -89,6 +89,9 @@ class BenchSettings:
     """torch.set_num_threads."""
     seed: int = 0
     """Weight init, action noise and env seeds."""
+    bf16: str = "off"
+    """scannav's TrainConfig.bf16 ("off", "on", "auto"): bf16 autocast of its conv trunks; SB3 and the
+    NN ceiling always run float32, so with "on" the ratio includes the precision speed-up."""
 
     def __post_init__(self) -> None:
         for name in ("num_envs", "horizon_steps", "update_epochs", "num_minibatches", "timed_updates", "threads"):
@@ -178,7 +181,7 @@ class ScannavRunner(_Runner):
         super().__init__()
         self.envs = ScanNavVectorEnv(s.course, num_envs=s.num_envs, obs_mode=s.obs_mode)
         cfg = TrainConfig(seed=s.seed, total_env_steps=10**12, torch_threads=s.threads, checkpoint_every_updates=0,
-                          ppo=s.ppo_config())
+                          ppo=s.ppo_config(), bf16=s.bf16)
         self.trainer = Trainer(self.envs, cfg, run_dir=None)
         self.step_t = _Timer(self.envs.step)
         self.act_t = _Timer(self.trainer.model.act)
@@ -419,7 +422,8 @@ def run(s: BenchSettings, with_sb3: bool = True) -> dict[str, Any]:
                      "num_minibatches": s.num_minibatches, "minibatch_size": s.minibatch_size,
                      "timed_updates": s.timed_updates, "warmup_updates": 1, "torch_threads": s.threads,
                      "numba_threads": int(os.environ.get("NUMBA_NUM_THREADS", "0") or 0), "seed": s.seed,
-                     "learning_rate": s.ppo_config().learning_rate, "clip_eps": s.ppo_config().clip_eps},
+                     "learning_rate": s.ppo_config().learning_rate, "clip_eps": s.ppo_config().clip_eps,
+                     "scannav_bf16": runners["scannav"].trainer.bf16},
         "machine": {"cpu": cpu_model(), "cpu_count": os.cpu_count(), "loadavg_1min_before": load_before,
                     "loadavg_1min_after": os.getloadavg()[0], "torch_version": torch.__version__,
                     "python": platform.python_version()},
@@ -434,7 +438,7 @@ def report(res: dict[str, Any]) -> None:
     print(f"settings: course={st['course']} obs={st['obs_mode']} {st['image_px'][0]}x{st['image_px'][1]} "
           f"N={st['num_envs']} T={st['horizon_steps']} epochs={st['update_epochs']} "
           f"minibatches={st['num_minibatches']} (size {st['minibatch_size']}) timed updates={st['timed_updates']} "
-          f"torch threads={st['torch_threads']} numba threads={st['numba_threads']}")
+          f"torch threads={st['torch_threads']} numba threads={st['numba_threads']} scannav bf16={st['scannav_bf16']}")
     print(f"scannav Trainer + ScanNavVectorEnv : {res['scannav_steps_per_s']:8.1f} env-steps/s")
     w = sc["wall_s"]
     print(f"    wall: env step {sc['env_step_s']:.2f} s ({sc['env_step_s'] / w:.0%}) | policy act "
@@ -480,12 +484,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1: faster than 2 on 2 cores)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-sb3", action="store_true", help="skip the SB3 measurement")
+    ap.add_argument("--bf16", default="off", choices=["off", "on", "auto"],
+                    help="scannav's bf16 autocast of the conv trunks (default off; SB3 stays float32)")
     args = ap.parse_args(argv)
     q = args.quick
     s = BenchSettings(course=args.course, obs_mode=args.obs, num_envs=args.envs or (8 if q else 16),
                       horizon_steps=args.horizon or (32 if q else 128), update_epochs=args.epochs,
                       num_minibatches=args.minibatches, timed_updates=args.updates or (1 if q else 2),
-                      threads=args.threads, seed=args.seed)
+                      threads=args.threads, seed=args.seed, bf16=args.bf16)
     res = run(s, with_sb3=not args.no_sb3)
     res["quick"] = bool(q)
     report(res)
