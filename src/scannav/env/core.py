@@ -101,7 +101,7 @@ class TaskBatch:
         self.world.reset(i, start.pos_world_m, start.yaw_rad, rng, randomize_movers=False)
         self.starts[i] = start
         pos = self.world.pos_world_m[i : i + 1]
-        self.progress_m[i] = self.route.project(pos)[0]
+        self.progress_m[i] = self._potential(pos)[0]
         self.best_area[i] = self.area_index(pos)[0]
         self.ep_return[i] = 0.0
         self.ep_len[i] = 0
@@ -153,6 +153,11 @@ class TaskBatch:
         self.css_table.load_state_dict(state["css"])
         self.render()
 
+    def _potential(self, pos_world_m: np.ndarray) -> np.ndarray:
+        """Motivation potential (metres of route progress, less the off-route penalty) per position."""
+        s, d = self.route.project_with_distance(pos_world_m)
+        return R.motivation_potential(s, d, self.cfg.reward)
+
     # -- stepping ----------------------------------------------------------------
     def render(self, idx: np.ndarray | None = None, with_ids: bool = False):
         """Render the onboard cameras of envs ``idx`` (default: all) into :attr:`frame`; applies the optional noise."""
@@ -181,7 +186,7 @@ class TaskBatch:
         collision = np.asarray(det.collision, dtype=bool)
         goal = self.in_goal(pos) & ~(crash & self.cfg.goal_reached_requires_no_crash)
         area_now = self.area_index(pos)
-        progress = self.route.project(pos)
+        progress = self._potential(pos)
         cfg = self.cfg.reward
         terms = {t: np.zeros(self.n) for t in R.TERMS}
         for i in range(self.n):

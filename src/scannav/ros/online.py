@@ -207,9 +207,11 @@ class OnboardReward:
         return next((i for i, a in enumerate(self.course.areas) if a.region.contains(pos_world_m)), -1)
 
     def progress_m(self, pos_world_m: np.ndarray) -> float:
-        """Route arc length (course) or displacement along the episode's initial heading, metres."""
+        """Motivation potential on the course route (see :mod:`scannav.env.rewards`), or displacement
+        along the episode's initial heading without a course, metres."""
         if self.route is not None:
-            return float(self.route.project(pos_world_m))
+            s, d = self.route.project_with_distance(pos_world_m)
+            return float(R.motivation_potential(s, d, self.cfg))
         return float(np.dot(np.asarray(pos_world_m) - self.origin_m, self.heading))
 
     def start_episode(self, pose: Pose) -> None:

@@ -33,6 +33,10 @@ class Route:
 
     def project(self, pos_world_m: np.ndarray) -> np.ndarray:
         """Arc length (metres) of the route point nearest to each position; accepts (3,) or (B, 3)."""
+        return self.project_with_distance(pos_world_m)[0]
+
+    def project_with_distance(self, pos_world_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(arc length, distance to the route), metres, of the nearest route point; (3,) or (B, 3) input."""
         p = np.asarray(pos_world_m, dtype=np.float64)
         single = p.ndim == 1
         p = p.reshape(-1, 3)
@@ -42,8 +46,10 @@ class Route:
         closest = self._a[None] + t[..., None] * self._seg[None]
         d2 = np.sum((p[:, None, :] - closest) ** 2, axis=2)
         k = np.argmin(d2, axis=1)
-        s = self._s0[k] + t[np.arange(len(p)), k] * self._seg_len[k]
-        return s[0] if single else s
+        rows = np.arange(len(p))
+        s = self._s0[k] + t[rows, k] * self._seg_len[k]
+        d = np.sqrt(d2[rows, k])
+        return (s[0], d[0]) if single else (s, d)
 
     def point_at(self, s_m: np.ndarray | float) -> np.ndarray:
         """World position at arc length ``s_m`` (clipped to the route); (3,) or (B, 3)."""
