@@ -235,10 +235,34 @@ def _section_ablation(cfg: ReportConfig, tmp: Path) -> list[str]:
         return lines + [f"ablation: not run yet (no run in {folder} has an evaluation yet).", ""]
     png = tmp / FIGURES / "ablation.png"
     ablation.plot_ablation(folder, png)
-    lines += [ablation.ablation_markdown(summary).rstrip("\n"), ""]
+    lines += [_ablation_setup(folder), "", ablation.ablation_markdown(summary).rstrip("\n"), ""]
     if png.is_file():
         lines += [_img(tmp, png, "ablation"), ""]
     return lines
+
+
+def _ablation_setup(folder: Path) -> str:
+    """One sentence on what the ablation ran, read from its runs' config.json (not assumed)."""
+    import json
+
+    setups = []
+    for cfg_path in sorted(folder.glob("*/config.json")):
+        try:
+            a = json.loads(cfg_path.read_text()).get("ablation") or {}
+        except (OSError, ValueError):
+            continue
+        setups.append((a.get("course"), a.get("obs_mode"), a.get("total_env_steps"), a.get("num_envs"),
+                       a.get("eval_episodes"), a.get("eval_every_updates")))
+    if not setups:
+        return "Setup: unknown (no readable config.json in the ablation runs)."
+    kinds = sorted(set(setups), key=str)
+    if len(kinds) > 1:
+        return f"Setup: the runs differ ({len(kinds)} different setups); compare with care."
+    course, obs, steps, envs, eps, every = kinds[0]
+    return (f"Setup: course `{course}`, {obs} observations, {len(setups)} runs, {steps:,} env steps each "
+            f"({envs} envs), success from the course start over {eps} episodes every {every} updates on "
+            "validation seeds. Every scheme gets the same budget; the table's numbers are what was measured, "
+            "including when they do not support the paper's claim.")
 
 
 def _section_training(logs: list, policies: dict) -> list[str]:
