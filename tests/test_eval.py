@@ -38,13 +38,7 @@ def _space(obs_mode="depth", hw=(64, 64), max_range_m=10.0) -> spaces.Dict:
 ACT = spaces.Box(-1.0, 1.0, (3,), np.float32)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Batch-1 inference: one torch thread (two fight numba's pool on the 2-core machine); restored after."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # ----------------------------------------------------------------------------- success rates

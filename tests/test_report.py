@@ -33,13 +33,7 @@ NET = NetworkConfig(conv1_channels=4, conv2_channels=8, hidden_units=32)
 NOTES = "We train with CSS starts.\n\n- motivation 1.0 per metre (0.1 taught hovering)\n"
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Batch-1 inference: one torch thread (two fight numba's pool on the 2-core machine); restored after."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _stand_in_policy(path, course: str, seed: int) -> None:
