@@ -59,8 +59,10 @@ _RUN_RE = re.compile(r"^(D|RSP|CSS)-s(\d+)$")
 class AblationConfig:
     """What the ablation trains and how it measures; every run gets the same budget."""
 
-    course: str = "tiny"
-    """Course name or YAML path (tiny: a few minutes per run on one core)."""
+    course: str = "slalom"
+    """Course name or YAML path. slalom (four alternating half walls, ~3-7 min per run on one core):
+    on tiny (two obstacles) starting only at the course start already reached 80-100% success within
+    8k steps in a first try, too easy to show any effect of the start scheme."""
     obs_mode: str = "rgbd"
     """Observation mode of every run: "depth", "rgb" or "rgbd" (paper: RGB-D)."""
     schemes: tuple[str, ...] = SCHEMES
