@@ -1,0 +1,46 @@
+"""The policies shipped in the package (issue 7): they load, fit their envs, and really fly.
+
+These test the shipped weights themselves, so a retrained or damaged file that
+no longer navigates fails here, not in a user's demo.
+
+No policy is shipped yet (issue 7 is open: the training runs have not reached
+the targets), so the module skips while ``scannav/policies/`` holds no ``.pt``.
+Shipping a policy (``scannav ship RUN --as NAME``) turns every test on; once both
+are shipped, delete the skip so that a lost file fails.
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from scannav.agent.inference import load_policy
+from scannav.cli_eval import _env_config_for
+from scannav.eval.evaluate import evaluate, make_eval_env
+from scannav.policies import NAMES, available, shipped_policy_path
+from scannav.ship import MAX_POLICY_BYTES
+
+
+pytestmark = [pytest.mark.usefixtures("one_torch_thread"),
+              pytest.mark.skipif(not available(), reason="no policy shipped yet (issue 7 open)")]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_shipped_policy_loads_in_both_formats(name):
+    pt, onnx = shipped_policy_path(name, "pt"), shipped_policy_path(name, "onnx")
+    assert pt.stat().st_size <= MAX_POLICY_BYTES and onnx.stat().st_size <= MAX_POLICY_BYTES
+    pol, pol_onnx = load_policy(pt), load_policy(onnx)
+    assert pol.run_config["course"] == name and pol.spec.keys == ("rgb", "depth")
+    env = make_eval_env(name, _env_config_for(pol, None, None))
+    pol.check_compatible(env.observation_space)
+    obs, _ = env.reset(seed=0)
+    batch = {k: v[None] for k, v in obs.items()}
+    np.testing.assert_allclose(pol_onnx.act_batch(batch), pol.act_batch(batch), atol=1e-5)
+    assert pol.counters["global_step"] > 0
+
+
+def test_static_policy_flies_the_static_course():
+    """Issue 7: a 10-episode evaluation from the course start succeeds at least 8 times."""
+    pol = load_policy(shipped_policy_path("static"))
+    env = make_eval_env("static", _env_config_for(pol, None, None))
+    result, _ = evaluate(env, pol.policy_fn(), episodes=10, seed=0, controller="static")
+    assert result.success_rate >= 0.8, f"shipped static policy: {result.success_rate:.0%} success from the start"
