@@ -87,6 +87,8 @@ class AblationConfig:
     report's 0..99)."""
     torch_threads: int = 1
     """torch threads per run (1: other jobs share the 2 cores)."""
+    bf16: str = "off"
+    """TrainConfig.bf16 of every run ("off", "on", "auto"): bf16 autocast of the conv trunks."""
     max_steps: int | None = None
     """Episode step limit for training and evaluation (None: from the route length)."""
 
@@ -152,8 +154,9 @@ def run_ablation(cfg: AblationConfig, out_dir: str | Path, log: Callable[[str], 
 
 
 _RESULT_FIELDS = ("course", "obs_mode", "total_env_steps", "num_envs", "horizon_steps", "eval_every_updates",
-                  "eval_episodes", "eval_seed", "max_steps")
-"""AblationConfig fields a finished run must share with the current config (not schemes, seeds, threads)."""
+                  "eval_episodes", "eval_seed", "max_steps", "bf16")
+"""AblationConfig fields a finished run must share with the current config (not schemes, seeds, threads);
+a field missing from an older run's config counts as its default (bf16 came later: those runs were float32)."""
 
 
 def _check_same_setup(cfg: AblationConfig, run_dir: Path) -> None:
@@ -163,7 +166,9 @@ def _check_same_setup(cfg: AblationConfig, run_dir: Path) -> None:
 
     old = read_run_config(run_dir).get("ablation", {})
     new = config_to_dict(cfg)
-    diff = [f"{k}: {old.get(k)!r} there, {new[k]!r} now" for k in _RESULT_FIELDS if old.get(k) != new[k]]
+    defaults = config_to_dict(AblationConfig())
+    diff = [f"{k}: {old.get(k, defaults[k])!r} there, {new[k]!r} now" for k in _RESULT_FIELDS
+            if old.get(k, defaults[k]) != new[k]]
     if diff:
         raise ValueError(f"{run_dir} was trained with a different setup ({'; '.join(diff)}); "
                          "use another output folder or delete the old runs")
@@ -185,7 +190,8 @@ def train_one(cfg: AblationConfig, scheme: str, seed: int, run_dir: Path,
 
     env_cfg = EnvConfig(obs_mode=cfg.obs_mode, max_steps=cfg.max_steps, start=StartConfig(mode=scheme))
     train_cfg = TrainConfig(seed=seed, total_env_steps=cfg.total_env_steps, torch_threads=cfg.torch_threads,
-                            checkpoint_every_updates=0, ppo=PPOConfig(horizon_steps=cfg.horizon_steps))
+                            checkpoint_every_updates=0, ppo=PPOConfig(horizon_steps=cfg.horizon_steps),
+                            bf16=cfg.bf16)
     venv, save_fn, load_fn = make_envs(cfg.course, env_cfg, cfg.num_envs)
     eval_env = ScanNavEnv(venv.course, config=eval_env_config(env_cfg))
     run_config = {"course": cfg.course, "num_envs": cfg.num_envs, "env": config_to_dict(env_cfg),

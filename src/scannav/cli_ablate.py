@@ -50,6 +50,8 @@ def register(sub) -> None:
     a.add_argument("--eval-seed", type=int, default=d.eval_seed,
                    help=f"evaluation episode k uses seed EVAL_SEED + k (default: {d.eval_seed})")
     a.add_argument("--threads", type=int, default=d.torch_threads, help=f"torch threads (default: {d.torch_threads})")
+    a.add_argument("--bf16", choices=("off", "on", "auto"), default=d.bf16,
+                   help=f"bf16 autocast of the conv trunks (default: {d.bf16})")
     a.add_argument("--out", default="reports/logs/ablation", help="output folder (default: reports/logs/ablation)")
     a.add_argument("--report-only", action="store_true",
                    help="train nothing; redraw the figure and table from the runs already in --out")
@@ -63,7 +65,8 @@ def config_from_args(args) -> AblationConfig:
     return AblationConfig(course=args.course, obs_mode=args.obs, schemes=tuple(args.schemes),
                           seeds=tuple(args.seeds), total_env_steps=args.steps, num_envs=args.envs,
                           horizon_steps=args.horizon, eval_every_updates=args.eval_every,
-                          eval_episodes=args.eval_episodes, eval_seed=args.eval_seed, torch_threads=args.threads)
+                          eval_episodes=args.eval_episodes, eval_seed=args.eval_seed, torch_threads=args.threads,
+                          bf16=args.bf16)
 
 
 def cmd_ablate(args) -> int:
