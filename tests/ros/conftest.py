@@ -189,10 +189,29 @@ def python_module_cmd(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
 
 
+def write_constant_onnx(path, action, hw=(64, 64)) -> None:
+    """A depth-only ONNX graph whose ``action`` output is the constant ``action`` (depth is read, times 0,
+    so the input is live): a foreign policy with the documented inputs, for the node's ONNX path."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    nodes = [helper.make_node("ReduceMean", ["depth"], ["m"], keepdims=0),
+             helper.make_node("Mul", ["m", "zero"], ["z"]), helper.make_node("Add", ["z", "a"], ["action"])]
+    graph = helper.make_graph(
+        nodes, "constant", [helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, *hw, 1])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 3])],
+        initializer=[helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0]),
+                     helper.make_tensor("a", TensorProto.FLOAT, [1, 3], list(action))])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.save(model, str(path))
+
+
 @pytest.fixture(scope="session")
 def ros_helpers():
     """The helpers above, for test modules (importing conftest by name is fragile across test trees)."""
     from types import SimpleNamespace
 
     return SimpleNamespace(Recorder=Recorder, wait_connected=wait_connected, stop_process=stop_process,
-                           python_module_cmd=python_module_cmd, repo=REPO)
+                           python_module_cmd=python_module_cmd, write_constant_onnx=write_constant_onnx,
+                           repo=REPO)

@@ -175,26 +175,10 @@ def test_scripted_policy_flies_the_sim_and_rosbag_records_it(sim, roscore, recor
     assert info[TOPICS.resolve("depth")].message_count >= 0.8 * 30 * FLY_S
 
 
-def write_constant_onnx(path, action):
-    """A depth-only graph whose output is ``action`` (depth is read, times 0, so the input is live)."""
-    import onnx
-    from onnx import TensorProto, helper
-
-    nodes = [helper.make_node("ReduceMean", ["depth"], ["m"], keepdims=0),
-             helper.make_node("Mul", ["m", "zero"], ["z"]), helper.make_node("Add", ["z", "a"], ["action"])]
-    graph = helper.make_graph(
-        nodes, "constant", [helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, 64, 64, 1])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 3])],
-        initializer=[helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0]),
-                     helper.make_tensor("a", TensorProto.FLOAT, [1, 3], list(action))])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
-    model.ir_version = 8
-    onnx.save(model, str(path))
-
 
 def test_cli_node_serves_an_onnx_policy_and_stops_on_sigint(sim, roscore, recorder, ros_helpers, tmp_path):
     start = reset_sim(ros_helpers)
-    write_constant_onnx(tmp_path / "fwd.onnx", [GAS, 0.0, 0.0])
+    ros_helpers.write_constant_onnx(tmp_path / "fwd.onnx", [GAS, 0.0, 0.0])
     poses = recorder(TOPICS.resolve("command_pose"), PoseStamped)
     odom = recorder(TOPICS.resolve("odometry"), Odometry)
     log_path = tmp_path / "node.log"

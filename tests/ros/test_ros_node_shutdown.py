@@ -44,22 +44,6 @@ PERIOD_S = 0.05  # fake sensors at 20 Hz
 RATE_HZ = 5.0
 
 
-def write_constant_onnx(path, action, hw=(64, 64)):
-    """A depth-only graph whose ``action`` output is the constant ``action`` (depth is read, times 0)."""
-    import onnx
-    from onnx import TensorProto, helper
-
-    nodes = [helper.make_node("ReduceMean", ["depth"], ["m"], keepdims=0),
-             helper.make_node("Mul", ["m", "zero"], ["z"]), helper.make_node("Add", ["z", "a"], ["action"])]
-    graph = helper.make_graph(
-        nodes, "constant", [helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, *hw, 1])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 3])],
-        initializer=[helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0]),
-                     helper.make_tensor("a", TensorProto.FLOAT, [1, 3], list(action))])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
-    model.ir_version = 8
-    onnx.save(model, str(path))
-
 
 class FakeSensors:
     """Odometry at POSE/YAW, a constant 5 m depth image and its camera_info, at 20 Hz on a daemon thread."""
@@ -100,7 +84,7 @@ def xyz(p) -> np.ndarray:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_publishes_a_final_hold_at_the_current_pose_and_exits_cleanly(sig, roscore, ros_node, recorder,
                                                                              ros_helpers, tmp_path):
-    write_constant_onnx(tmp_path / "fwd.onnx", [-0.5, 0.0, 0.0])
+    ros_helpers.write_constant_onnx(tmp_path / "fwd.onnx", [-0.5, 0.0, 0.0])
     poses = recorder(TOPICS.resolve("command_pose"), PoseStamped)
     diags = recorder(TOPICS.resolve("diagnostics"), DiagnosticArray)
     sensors = FakeSensors().start()
