@@ -217,7 +217,7 @@ def _pipe_frames(c: Course, name: str):
 def test_pipe_interior_free_and_walls_gap_free():
     c = course("static")
     sub, pts = _pipe_frames(c, "pipe")
-    w2, h2, t, zc = 0.55, 0.55, 0.1, 1.5
+    w2, h2, t, zc = 0.75, 0.75, 0.1, 1.5
     assert pts[-1] == pytest.approx([26.5 + 0.5 + 2 * 3.5 * math.sin(math.radians(35)) + 1.8,
                                      -2.0 + 2 * 3.5 * (1 - math.cos(math.radians(35)))])
     # Dense samples along the polygonal centreline with their local normal.
@@ -240,17 +240,17 @@ def test_pipe_interior_free_and_walls_gap_free():
         xy = samples + lat * normals
         return np.column_stack([xy, np.full(len(xy), zc + dz)])
 
-    # Interior: the centreline keeps >= 0.5 m (inner half width 0.55 m, polygon corners cost < 1 cm).
-    assert sdf(sub, at(0.0, 0.0)).min() > 0.54
-    for lat, dz in itertools.product((-0.3, 0.3), (-0.3, 0.3)):
-        assert sdf(sub, at(lat, dz)).min() > 0.2
+    # Interior: the centreline keeps >= 0.735 m (inner half width 0.75 m, polygon corners cost < 1 cm).
+    assert sdf(sub, at(0.0, 0.0)).min() > 0.735
+    for lat, dz in itertools.product((-0.4, 0.4), (-0.4, 0.4)):
+        assert sdf(sub, at(lat, dz)).min() > 0.33  # the 0.33 m drone fits 0.4 m off-centre both ways
     # Walls: just outside the inner width / height is inside geometry everywhere, joints included.
     for lat in (-(w2 + 0.02), w2 + 0.02, -(w2 + t / 2), w2 + t / 2):
         for dz in np.linspace(-h2, h2, 7):
-            assert sdf(sub, at(lat, dz)).max() < 0, (lat, dz)
+            assert sdf(sub, at(lat, dz)).max() < 1e-9, (lat, dz)  # inside, or on a face at the corners
     for dz in (-(h2 + 0.02), h2 + 0.02):
         for lat in np.linspace(-w2, w2, 7):
-            assert sdf(sub, at(lat, dz)).max() < 0, (lat, dz)
+            assert sdf(sub, at(lat, dz)).max() < 1e-9, (lat, dz)
 
 
 def test_pipe_is_the_only_passage_through_its_wall():
@@ -259,9 +259,9 @@ def test_pipe_is_the_only_passage_through_its_wall():
     pts = np.column_stack([np.full(y.size, 32.0), y.ravel(), z.ravel()])
     d = sdf(g, pts)
     y_pipe = -2.0 + 2 * 3.5 * (1 - math.cos(math.radians(35)))
-    in_pipe = (np.abs(pts[:, 1] - y_pipe) < 0.55) & (np.abs(pts[:, 2] - 1.5) < 0.55)
+    in_pipe = (np.abs(pts[:, 1] - y_pipe) < 0.75) & (np.abs(pts[:, 2] - 1.5) < 0.75)
     assert np.all(d[~in_pipe] < 0.01)   # blocked (or on a face) everywhere else
-    assert d[in_pipe].max() > 0.5       # open in the pipe
+    assert d[in_pipe].max() > 0.7       # open in the pipe
 
 
 def test_stairs_and_slab_are_the_only_way_up():

@@ -43,7 +43,7 @@ class DetectorConfig:
     """Collision when the nearest obstacle point is closer than this to the drone centre, m.
 
     The Pelican's 0.33 m radius plus 0.12 m. The first version used 0.6 m; with it a drone
-    centred in the 1.1 m pipe or a 1.2 m window may stray only ~0.12 m before the frame
+    centred in a 1.1 m pipe (the static course's first version) or a 1.2 m window may stray only ~0.12 m before the frame
     edges entering the 90 deg view read as a collision, and PPO on the static course stalled
     at the window walls. At 0.45 m the allowance is ~0.25 m; ground-truth contact (0.33 m)
     still ends an episode as a crash."""

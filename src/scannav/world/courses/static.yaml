@@ -49,14 +49,18 @@ elements:
       - {offset: -1.0, width: 1.2, z_bottom: 0.6, z_top: 1.9}
       - {offset: 2.8, width: 1.4, z_bottom: 1.9, z_top: 3.2}
 
-  # ---- area 2: the curved pipe (inner 1.1 m x 1.1 m, centreline at z = 1.5) ...
+  # ---- area 2: the curved pipe (inner 1.5 m x 1.5 m, centreline at z = 1.5) ...
+  # The paper gives no size ("narrow and curved", Figure 26). 1.5 m leaves the 0.65 m
+  # Pelican 0.42 m of play each side of the centreline; the first version's 1.1 m left
+  # 0.22 m, less than one rotation step's drift, and PPO never learnt to enter it
+  # (reports/notes.md).
   - type: pipe
     name: pipe
     start: [26.5, -2.0]
     heading_deg: 0
     z: 1.5
-    inner_width: 1.1
-    inner_height: 1.1
+    inner_width: 1.5
+    inner_height: 1.5
     wall: 0.1
     sections:
       - {straight: 0.5}
@@ -64,7 +68,7 @@ elements:
       - {arc_deg: -35, radius: 3.5}
       - {straight: 1.8}
   # ... and the wall it pierces: its only opening is the pipe's mouth (outer section
-  # 1.3 m x 1.3 m at y = -0.734, z = 1.5), 2 cm smaller so that wall and pipe overlap.
+  # 1.7 m x 1.7 m at y = -0.734, z = 1.5), 2 cm smaller so that wall and pipe overlap.
   - type: window_wall
     name: pipe_wall
     center: [32.0, 0.0]
@@ -73,7 +77,7 @@ elements:
     height: 4.0
     color: [190, 175, 145]
     windows:
-      - {offset: -0.734, width: 1.26, z_bottom: 0.87, z_top: 2.13}
+      - {offset: -0.734, width: 1.66, z_bottom: 0.67, z_top: 2.33}
 
   # ---- area 3: nets (0.25 m pitch, 4 cm strands: 21 cm holes, far smaller than the drone)
   - {type: net, name: net_low,  center: [35.0, 0.0],  length: 9.0, yaw_deg: 90, base_z: 0.0, height: 2.2}
