@@ -11,11 +11,9 @@ are shipped, delete the skip so that a lost file fails.
 
 import numpy as np
 import pytest
-import torch
 
 from scannav.agent.inference import load_policy
-from scannav.cli_eval import _env_config_for
-from scannav.eval.evaluate import evaluate, make_eval_env
+from scannav.eval.evaluate import evaluate, make_eval_env, policy_env_config
 from scannav.policies import NAMES, available, shipped_policy_path
 from scannav.ship import MAX_POLICY_BYTES
 
@@ -30,7 +28,7 @@ def test_shipped_policy_loads_in_both_formats(name):
     assert pt.stat().st_size <= MAX_POLICY_BYTES and onnx.stat().st_size <= MAX_POLICY_BYTES
     pol, pol_onnx = load_policy(pt), load_policy(onnx)
     assert pol.run_config["course"] == name and pol.spec.keys == ("rgb", "depth")
-    env = make_eval_env(name, _env_config_for(pol, None, None))
+    env = make_eval_env(name, policy_env_config(pol, None, None))
     pol.check_compatible(env.observation_space)
     obs, _ = env.reset(seed=0)
     batch = {k: v[None] for k, v in obs.items()}
@@ -41,6 +39,6 @@ def test_shipped_policy_loads_in_both_formats(name):
 def test_static_policy_flies_the_static_course():
     """Issue 7: a 10-episode evaluation from the course start succeeds at least 8 times."""
     pol = load_policy(shipped_policy_path("static"))
-    env = make_eval_env("static", _env_config_for(pol, None, None))
+    env = make_eval_env("static", policy_env_config(pol, None, None))
     result, _ = evaluate(env, pol.policy_fn(), episodes=10, seed=0, controller="static")
     assert result.success_rate >= 0.8, f"shipped static policy: {result.success_rate:.0%} success from the start"

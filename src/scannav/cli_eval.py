@@ -10,7 +10,6 @@ the problem (``scannav.cli.main`` turns the ValueError into exit status 2).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -39,26 +38,6 @@ def resolve_run_path(arg: str, runs_dir: str | Path = "runs") -> Path:
     if q.exists():
         return q
     raise CheckpointError(f"no such run or checkpoint: {arg!r} (looked for {p} and {q})")
-
-
-def _env_config_for(policy, obs_mode: str | None, max_steps: int | None):
-    """The env the policy was trained in (as far as its run config says), started at the course start."""
-    from .configio import config_from_dict
-    from .env.config import EnvConfig
-    from .eval.evaluate import eval_env_config
-
-    cfg = EnvConfig()
-    env_dict = policy.run_config.get("env") if policy.run_config else None
-    if isinstance(env_dict, dict):  # as `scannav train` saves it: configio.config_to_dict(EnvConfig)
-        cfg = config_from_dict(EnvConfig, env_dict, f"{policy.source}: run_config.env")
-    spec = policy.spec
-    if spec.height_px is not None and not (isinstance(env_dict, dict) and "world" in env_dict):
-        cam = dataclasses.replace(cfg.world.camera, height_px=spec.height_px, width_px=spec.width_px,
-                                  **({"max_range_m": spec.max_range_m} if spec.max_range_m else {}))
-        cfg = dataclasses.replace(cfg, world=dataclasses.replace(cfg.world, camera=cam))
-    if max_steps is not None:
-        cfg = dataclasses.replace(cfg, max_steps=max_steps)
-    return eval_env_config(cfg, obs_mode or spec.obs_mode)
 
 
 def _run_course(policy) -> str | None:
@@ -92,8 +71,8 @@ def cmd_eval(args) -> int:
     from tqdm import tqdm
 
     from .agent.inference import random_init_policy
-    from .eval.evaluate import (evaluate, make_eval_env, staged_output, write_comparison_figures, write_results,
-                                write_trajectory_figures)
+    from .eval.evaluate import (evaluate, make_eval_env, policy_env_config, staged_output, write_comparison_figures,
+                                write_results, write_trajectory_figures)
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
@@ -102,7 +81,7 @@ def cmd_eval(args) -> int:
     _torch_threads()
     policy = _load(args, args.obs_mode or "rgbd")
     courses = args.course or [_run_course(policy) or DEFAULT_COURSE]
-    cfg = _env_config_for(policy, args.obs_mode, args.max_steps)
+    cfg = policy_env_config(policy, args.obs_mode, args.max_steps)
     envs = []
     for c in dict.fromkeys(courses):  # build every env first: an unknown course fails before any flight
         env = make_eval_env(c, cfg)
@@ -158,7 +137,7 @@ def cmd_plot(args) -> int:
 def cmd_play(args) -> int:
     from tqdm import tqdm
 
-    from .eval.evaluate import make_eval_env, staged_output
+    from .eval.evaluate import make_eval_env, policy_env_config, staged_output
     from .eval.video import episode_frames, fly_and_capture, write_video
 
     if args.fps <= 0:
@@ -169,7 +148,7 @@ def cmd_play(args) -> int:
     policy = _load(args, "rgbd")
     course = args.course or _run_course(policy) or DEFAULT_COURSE
     # Record RGB and depth for the video whatever the policy reads; it is fed only its own keys.
-    cfg = _env_config_for(policy, "rgbd", args.max_steps)
+    cfg = policy_env_config(policy, "rgbd", args.max_steps)
     env = make_eval_env(course, cfg, render_mode="rgb_array")
     policy.check_compatible(env.observation_space, allow_extra_keys=True)
     out = Path(args.out) if args.out else Path("out") / "play" / policy.name

@@ -38,9 +38,9 @@ def _controller(course: str, policy_dir: Path):
 
 
 def _env_for(course: str, policy, render_mode: str | None = None):
-    from .cli_eval import _env_config_for
+    from .eval.evaluate import policy_env_config
 
-    cfg = _env_config_for(policy, "rgbd", None) if policy is not None else None
+    cfg = policy_env_config(policy, "rgbd", None) if policy is not None else None
     return make_eval_env(course, cfg, obs_mode="rgbd", render_mode=render_mode)
 
 

@@ -5,7 +5,7 @@ environment": every episode here starts from the course start (start mode D,
 :func:`scannav.eval.evaluate.eval_env_config`), episode k is reset with seed k
 (k = 0..N-1) and the policy acts deterministically (the Gaussian mean). Each
 policy flies in the env it was trained in, as far as its run config says
-(:func:`scannav.cli_eval._env_config_for`: observation mode, camera, limits),
+(:func:`scannav.eval.evaluate.policy_env_config`: observation mode, camera, limits),
 so a depth-only policy is never fed RGB-D frames.
 
 The targets (static >= 90 %, dynamic >= 80 %, unknown aim >= 50 %) are data
@@ -105,13 +105,13 @@ def fly_table(policies: dict, rows: Sequence[TableRow], episodes: int, max_steps
     row's env, so it differs from the trained row only by the weights.
     """
     from .agent.inference import random_init_policy
-    from .cli_eval import _env_config_for
+    from .eval.evaluate import policy_env_config
     from .eval.evaluate import evaluate, make_eval_env
 
     envs = {}
     for row in rows:  # build every env first: an unknown course or a misfit policy fails before any flight
         pol = policies[row.policy]
-        env = make_eval_env(row.course, _env_config_for(pol, None, max_steps))
+        env = make_eval_env(row.course, policy_env_config(pol, None, max_steps))
         pol.check_compatible(env.observation_space)
         envs[row] = env
     out, untrained, courses = [], {}, {}
@@ -237,12 +237,12 @@ def write_map3d(policy, course: str, seed: int, voxel_m: float, out_png: Path,
     The env gives RGB-D whatever the policy reads (it is fed only its own keys), so the map is coloured.
     Returns (caption, png).
     """
-    from .cli_eval import _env_config_for
+    from .eval.evaluate import policy_env_config
     from .eval.episodes import fly_episode
     from .eval.evaluate import make_eval_env
     from .eval.map3d import fuse_episode, write_png
 
-    env = make_eval_env(course, _env_config_for(policy, "rgbd", max_steps))
+    env = make_eval_env(course, policy_env_config(policy, "rgbd", max_steps))
     try:
         policy.check_compatible(env.observation_space, allow_extra_keys=True)
         rec = fly_episode(env, policy.policy_fn(deterministic=True), seed=seed, record_frames=True)

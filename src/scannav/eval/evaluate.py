@@ -234,3 +234,26 @@ def write_comparison_figures(course: Course, untrained: EpisodeRecord, trained: 
                       title=f"{course.name}: untrained vs trained"),
         plot_planes(course, paths, out / f"{course.name}_untrained_vs_trained_planes.png"),
     ]
+
+
+def policy_env_config(policy, obs_mode: str | None = None, max_steps: int | None = None):
+    """The env ``policy`` (a :class:`~scannav.agent.inference.LoadedPolicy`) was trained in, as far as
+    its run config says (rewards, detector, camera, limits), but started from the course start D.
+
+    ``obs_mode`` overrides the policy's observation mode (None keeps it); ``max_steps`` the step limit.
+    Raises ValueError when the run config's env section does not parse."""
+    from ..configio import config_from_dict
+    from ..env.config import EnvConfig
+
+    cfg = EnvConfig()
+    env_dict = policy.run_config.get("env") if policy.run_config else None
+    if isinstance(env_dict, dict):  # as `scannav train` saves it: configio.config_to_dict(EnvConfig)
+        cfg = config_from_dict(EnvConfig, env_dict, f"{policy.source}: run_config.env")
+    spec = policy.spec
+    if spec.height_px is not None and not (isinstance(env_dict, dict) and "world" in env_dict):
+        cam = dataclasses.replace(cfg.world.camera, height_px=spec.height_px, width_px=spec.width_px,
+                                  **({"max_range_m": spec.max_range_m} if spec.max_range_m else {}))
+        cfg = dataclasses.replace(cfg, world=dataclasses.replace(cfg.world, camera=cam))
+    if max_steps is not None:
+        cfg = dataclasses.replace(cfg, max_steps=max_steps)
+    return eval_env_config(cfg, obs_mode or spec.obs_mode)

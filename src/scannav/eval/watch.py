@@ -70,13 +70,13 @@ def _evaluated_updates(run_dir: Path) -> set[int]:
 def evaluate_checkpoint(ckpt: Path, cfg: WatchConfig) -> dict[str, object]:
     """One evals.csv row for checkpoint ``ckpt`` (raises CheckpointError if it cannot be read)."""
     from ..agent.inference import load_policy
-    from ..cli_eval import _env_config_for
+    from .evaluate import policy_env_config
     from ..env.scan_env import ScanNavEnv
     from .evaluate import evaluate
 
     policy = load_policy(ckpt)
     course = (policy.run_config or {}).get("course") or "static"
-    env = ScanNavEnv(course, config=_env_config_for(policy, None, None))
+    env = ScanNavEnv(course, config=policy_env_config(policy, None, None))
     try:
         result, _ = evaluate(env, policy.policy_fn(), cfg.episodes, seed=cfg.seed, controller=policy.name)
     finally:
