@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -87,6 +88,31 @@ def test_ppo_loss_is_clip_plus_kl_penalty_plus_value_minus_entropy():
     want = -l_clip + beta * kl + 0.7 * vl - 0.03 * ent
     assert loss.item() == pytest.approx(want, rel=1e-5)
     assert parts["kl"] == pytest.approx(kl, rel=1e-5) and parts["ent"] == pytest.approx(ent, rel=1e-6)
+
+
+def test_bf16_update_rounds_the_batch_once_and_changes_nothing_else():
+    """With bf16 trunks the update stores the normalised batch in bfloat16 once; autocast would round
+    the float32 batch the same way in every forward, so losses and gradients must be bit-identical."""
+    from scannav.agent.ppo import _normalised_once
+
+    model, b = _tiny_model_and_batch()
+    model.set_autocast_bf16(True)
+    cfg = PPOConfig()
+    idx = torch.arange(b.size)
+    once = _normalised_once(model, b)
+    assert once.obs.dtype == torch.bfloat16
+    with torch.no_grad():
+        as_float = dataclasses.replace(b, obs=model.policy.pre(b.obs))
+    grads = []
+    for batch in (once, as_float):
+        model.zero_grad(set_to_none=True)
+        loss, _ = ppo_loss(model, batch, idx, 1.0, cfg)
+        loss.backward()
+        grads.append((loss.detach(), [p.grad.clone() for p in model.parameters()]))
+    assert torch.equal(grads[0][0], grads[1][0])
+    assert all(torch.equal(g0, g1) for g0, g1 in zip(grads[0][1], grads[1][1]))
+    model.set_autocast_bf16(False)
+    assert _normalised_once(model, b).obs.dtype == torch.float32
 
 
 def test_kl_penalty_term_pulls_policy_back_to_old():

@@ -108,6 +108,10 @@ def _normalised_once(model: ActorCritic, batch: PPOBatch) -> PPOBatch:
         return batch
     with torch.no_grad():
         x = pp(batch.obs).contiguous(memory_format=torch.channels_last)
+        if model.policy.trunk.autocast_bf16 and model.value.trunk.autocast_bf16:
+            # Autocast would round this input to bfloat16 in each forward of each network; rounding it
+            # once gives the same bits and saves those casts (~12% of a bf16 minibatch's CPU).
+            x = x.to(torch.bfloat16)
     return dataclasses.replace(batch, obs=x)
 
 
