@@ -73,7 +73,12 @@ def test_eval_writes_table_json_and_figures(trained_run, tmp_path, capsys):
             assert e["steps"] <= 25 and not (e["success"] and e["crash"])
             assert e["return"] == pytest.approx(sum(e["terms"].values()))
     md = (out / "results.md").read_text().strip().splitlines()
-    assert len(md) == 2 + 4 and md[2].startswith("| tiny | tiny-depth | 2 |")
+    rows = [ln for ln in md if ln.startswith("|")]
+    assert len(rows) == 2 + 4 and md[2].startswith("| tiny | tiny-depth | 2 |")
+    # Below the table, where the failed episodes (all timeouts at 25 steps here) ended.
+    fails = sum(not e["success"] for r in res for e in r["per_episode"])
+    sites = [ln for ln in md if ln.startswith("- ")]
+    assert sum(int(ln.split(": ")[1].split(" failed")[0]) for ln in sites) == fails
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert pngs == sorted(f"{c}_untrained_vs_trained_{k}.png" for c in ("tiny", "corridor") for k in ("top", "planes"))
     assert all(_image_std(out / p) > 5 for p in pngs)

@@ -66,6 +66,34 @@ def test_full_gas_turning_into_a_wall_never_succeeds():
     assert res.mean_terms["goal"] == 0.0
 
 
+def test_failure_sites_say_where_failed_episodes_ended():
+    """Fly the corridor straight to x = 5 m, then turn hard left into the side wall (y = 1.5 m): every
+    episode must end in area1 (x < 6 m) 4-6 m along the route (it starts at x = 1 m), beside the wall."""
+    from scannav.eval.evaluate import failure_sites, failure_sites_markdown
+
+    env = make_eval_env("corridor", obs_mode="depth")
+
+    def turn_at_5m(obs, info):
+        x = env.task.world.pos_world_m[0, 0]
+        return np.array([1.0, 1.0 if x > 5.0 else 0.0, 0.0], dtype=np.float32)
+
+    res, _ = evaluate(env, turn_at_5m, episodes=3, seed=0)
+    assert res.success_rate == 0.0
+    for e in res.per_episode:
+        x, y, _ = e["end_pos_world_m"]
+        assert 5.0 < x < 6.0 and y > 0.9, e["end_pos_world_m"]
+        assert e["end_route_s_m"] == pytest.approx(x - 1.0) and e["end_area"] == "area1"
+    sites = failure_sites(res)
+    assert sum(n for _, n in sites) == 3 and all(k.endswith("(area1)") for k, _ in sites)
+    assert {k for k, _ in sites} <= {"s 4-6 m (area1)"}
+    assert "corridor / policy: 3 failed; s 4-6 m (area1): 3" in failure_sites_markdown([res])
+    # A clean run has no failure sites, and no section.
+    ok, _ = evaluate(env, oracle_policy(env), episodes=2, seed=0)
+    assert failure_sites(ok) == [] and failure_sites_markdown([ok]) == ""
+    with pytest.raises(ValueError, match="bin_m"):
+        failure_sites(res, bin_m=0.0)
+
+
 def test_evaluate_requires_course_start():
     from dataclasses import replace
 

@@ -143,7 +143,7 @@ def _load_policies(cfg: ReportConfig) -> dict:
 
 
 def _section_table(cfg: ReportConfig, table) -> list[str]:
-    from .eval.evaluate import results_markdown
+    from .eval.evaluate import failure_sites_markdown, results_markdown
     from .report_flights import check_no_crash_success, table_markdown, zero_shot_note
 
     check = check_no_crash_success(table)
@@ -157,6 +157,7 @@ def _section_table(cfg: ReportConfig, table) -> list[str]:
             "simulated time over the successful episodes.", "",
             table_markdown(table),
             f"{len(met)} of {len(table.rows)} targets met. {zero_shot_note(table)}", "", check, "",
+            failure_sites_markdown([r.result for r in table.rows]),
             "<details><summary>Mean of each reward term per episode</summary>", "",
             results_markdown([r.result for r in table.rows + list(table.untrained.values())]), "</details>", ""]
 

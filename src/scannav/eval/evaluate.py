@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -129,7 +130,54 @@ def evaluate(env: ScanNavEnv, policy: PolicyFn, episodes: int, seed: int = 0, co
         if progress is not None:
             progress.update(1)
     result = summarize(env.course.name, controller, records, seed)
+    _add_end_sites(result, records, env)
     return result, records[:keep_records]
+
+
+FAILURE_BIN_M = 2.0
+"""Width of the route arc-length bins :func:`failure_sites` counts failed episodes in, metres."""
+
+
+def _add_end_sites(result: EvalResult, records: Sequence[EpisodeRecord], env: ScanNavEnv) -> None:
+    """Record where each episode ended: world position, arc length along the course route, course area."""
+    ends = np.array([r.path_world_m[-1] for r in records], dtype=np.float64).reshape(-1, 3)
+    s_m = env.task.route.project(ends)
+    area = env.task.area_index(ends)
+    names = [a.name for a in env.course.areas]
+    for e, end, s, a in zip(result.per_episode, ends, s_m, area):
+        e["end_pos_world_m"] = [float(v) for v in end]
+        e["end_route_s_m"] = float(s)
+        e["end_area"] = names[a] if a >= 0 else None
+
+
+def failure_sites(result: EvalResult, bin_m: float = FAILURE_BIN_M) -> list[tuple[str, int]]:
+    """Where the failed episodes ended, most frequent first: ``("s 30-32 m (area2)", count)``.
+
+    ``s`` is the arc length along the course route (its start is 0 m), binned by ``bin_m``
+    metres, with the area the drone was in. Episodes without end sites (results from before
+    they were recorded) are skipped."""
+    if not bin_m > 0:
+        raise ValueError(f"bin_m must be > 0, got {bin_m}")
+    counts: dict[str, int] = {}
+    for e in result.per_episode:
+        if e["success"] or "end_route_s_m" not in e:
+            continue
+        lo = bin_m * math.floor(e["end_route_s_m"] / bin_m)
+        key = f"s {lo:g}-{lo + bin_m:g} m" + (f" ({e['end_area']})" if e.get("end_area") else "")
+        counts[key] = counts.get(key, 0) + 1
+    return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+
+
+def failure_sites_markdown(results: Sequence[EvalResult], top: int = 4) -> str:
+    """One bullet per result with failures: its ``top`` most frequent failure sites."""
+    lines = []
+    for r in results:
+        sites = failure_sites(r)
+        if sites:
+            fails = sum(n for _, n in sites)
+            lines.append(f"- {r.course} / {r.controller}: {fails} failed; "
+                         + ", ".join(f"{k}: {n}" for k, n in sites[:top]))
+    return ("Where failed episodes ended (arc length along the route):\n\n" + "\n".join(lines) + "\n") if lines else ""
 
 
 # --------------------------------------------------------------------------- tables
@@ -201,7 +249,8 @@ def write_results(results: Sequence[EvalResult], out_dir: str | Path) -> list[Pa
     """Write ``results.md`` and ``results.json`` into an existing folder."""
     out = Path(out_dir)
     md, js = out / "results.md", out / "results.json"
-    md.write_text(results_markdown(results))
+    sites = failure_sites_markdown(results)
+    md.write_text(results_markdown(results) + ("\n" + sites if sites else ""))
     js.write_text(json.dumps(results_json(results), indent=2) + "\n")
     return [md, js]
 
