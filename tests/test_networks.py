@@ -79,6 +79,25 @@ def test_residual_blocks_present_and_used():
     torch.testing.assert_close(block(x), x)
 
 
+def test_skipping_the_redundant_relu_changes_no_value_or_gradient():
+    """In the trunk each block's input is a ReLU output, so it skips its own first ReLU: the output and
+    every gradient must be bit-identical to the block that applies it."""
+    torch.manual_seed(0)
+    full, lean = ResidualBlock(4), ResidualBlock(4, input_is_relu=True)
+    lean.load_state_dict(full.state_dict())
+    x0 = torch.randn(3, 4, 6, 6)
+    outs = []
+    for block in (full, lean):
+        x = x0.clone().requires_grad_(True)
+        y = block(torch.relu(x))
+        (y * torch.linspace(-1, 1, y.numel()).reshape(y.shape)).sum().backward()
+        outs.append((y.detach(), x.grad, [p.grad for p in block.parameters()]))
+    assert torch.equal(outs[0][0], outs[1][0]) and torch.equal(outs[0][1], outs[1][1])
+    assert all(torch.equal(a, b) for a, b in zip(outs[0][2], outs[1][2]))
+    model = ActorCritic(_space("depth"), ACT, NetworkConfig())
+    assert all(b.input_is_relu for b in model.modules() if isinstance(b, ResidualBlock))
+
+
 def test_depth_normalised_by_camera_range_from_space_high():
     pre = ObsPreprocessor(_space("depth", size=4, range_m=20.0))
     depth = torch.tensor([0.0, 5.0, 20.0, 30.0]).reshape(1, 1, 4, 1).expand(1, 4, 4, 1).contiguous()

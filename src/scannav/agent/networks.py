@@ -86,13 +86,17 @@ class ObsPreprocessor(nn.Module):
 class ResidualBlock(nn.Module):
     """x + conv3x3(relu(conv3x3(relu(x)))), channel- and size-preserving (He et al. 2016, pre-activation)."""
 
-    def __init__(self, channels: int) -> None:
+    def __init__(self, channels: int, input_is_relu: bool = False) -> None:
         super().__init__()
         self.conv_a = nn.Conv2d(channels, channels, 3, padding=1)
         self.conv_b = nn.Conv2d(channels, channels, 3, padding=1)
+        self.input_is_relu = input_is_relu
+        """The input is already a ReLU output, so the block's first ReLU is the identity and is skipped
+        (same values and gradients: relu(relu(x)) = relu(x); saves a pass over the activations)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x + self.conv_b(torch.relu(self.conv_a(torch.relu(x))))
+        h = x if self.input_is_relu else torch.relu(x)
+        return x + self.conv_b(torch.relu(self.conv_a(h)))
 
 
 class ConvTrunk(nn.Module):
@@ -103,9 +107,9 @@ class ConvTrunk(nn.Module):
         super().__init__()
         k1, s1, k2, s2 = cfg.conv1_kernel, cfg.conv1_stride, cfg.conv2_kernel, cfg.conv2_stride
         self.conv1 = nn.Conv2d(in_channels, cfg.conv1_channels, k1, stride=s1, padding=k1 // 2)
-        self.res1 = ResidualBlock(cfg.conv1_channels)
+        self.res1 = ResidualBlock(cfg.conv1_channels, input_is_relu=True)
         self.conv2 = nn.Conv2d(cfg.conv1_channels, cfg.conv2_channels, k2, stride=s2, padding=k2 // 2)
-        self.res2 = ResidualBlock(cfg.conv2_channels)
+        self.res2 = ResidualBlock(cfg.conv2_channels, input_is_relu=True)
         h2, w2 = trunk_output_hw(height_px, width_px, cfg)
         self.out_hw = (h2, w2)
         self.flat_dim = cfg.conv2_channels * h2 * w2
