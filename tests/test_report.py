@@ -180,6 +180,31 @@ def test_missing_policy_is_an_error(inputs, tmp_path, capsys):
     assert "dynamic.pt" in capsys.readouterr().err and not (tmp_path / "out" / REPORT_NAME).exists()
 
 
+def test_allow_missing_builds_a_partial_report_that_says_so(inputs, tmp_path, capsys):
+    pol, _, _ = inputs
+    only = tmp_path / "policies"
+    only.mkdir()
+    (only / "static.pt").write_bytes((pol / "static.pt").read_bytes())
+    out = tmp_path / "out"
+    argv = _argv(inputs, out) + ["--allow-missing"]
+    argv[argv.index("--policies") + 1] = str(only)
+    assert main(argv) == 0
+    md = (out / REPORT_NAME).read_text()
+    assert "**Partial report**" in md and "no shipped policy `dynamic`" in md
+    assert "| static | static | static |" in md and "| unknown | static | static |" in md
+    assert "| dynamic | dynamic |" not in md and "| unknown | dynamic |" not in md
+    figs = {p.name for p in (out / "reports" / "figures").iterdir()}
+    assert "learning_curves_static.png" in figs and "map3d_static.png" in figs
+    assert not any("dynamic" in f for f in figs), figs
+    # With nothing shipped there is no report to write, even when missing policies are allowed.
+    empty = tmp_path / "none"
+    empty.mkdir()
+    argv[argv.index("--policies") + 1] = str(empty)
+    argv[argv.index("--out") + 1] = str(tmp_path / "out2")
+    assert main(argv) == 2
+    assert "no shipped policy" in capsys.readouterr().err and not (tmp_path / "out2").exists()
+
+
 def _failing_ablation(monkeypatch):
     """A scannav.ablation whose plot fails, standing in for a bug there."""
     mod = types.ModuleType("scannav.ablation")

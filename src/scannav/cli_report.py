@@ -22,7 +22,8 @@ def cmd_report(args) -> int:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     _torch_threads()
     cfg = ReportConfig(out_dir=Path(args.out), policy_dir=Path(args.policies) if args.policies else None,
-                       logs_dir=Path(args.logs), notes=Path(args.notes), episodes=episodes, quick=args.quick)
+                       logs_dir=Path(args.logs), notes=Path(args.notes), episodes=episodes, quick=args.quick,
+                       allow_missing=args.allow_missing)
     path = build_report(cfg, progress=not args.no_progress)
     print(f"wrote {path.resolve()}")
     return 0
@@ -40,5 +41,8 @@ def register(sub) -> None:
     r.add_argument("--episodes", type=int, help="episodes per Table 1 row, seeds 0..N-1 (default: 100; "
                                                 "--quick: 3)")
     r.add_argument("--quick", action="store_true", help="smoke mode: few episodes, reduced figures, every section")
+    r.add_argument("--allow-missing", action="store_true",
+                   help="build a partial report from the shipped policies, naming the missing ones at the top "
+                        "(default: a missing policy is an error)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_report)

@@ -20,6 +20,7 @@ leaves the previous REPORT.md and its figures untouched and no temp folder.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import importlib
 import os
@@ -79,6 +80,9 @@ class ReportConfig:
     """Initialisation seed of the random-init baseline."""
     time_to_target: dict[str, float] = field(default_factory=lambda: {"static": 0.9, "dynamic": 0.8})
     """Run name → success-from-start threshold whose first crossing is reported (issue 7: 90 % on static)."""
+    allow_missing: bool = False
+    """Build a partial report from the policies that are shipped, naming the missing ones at the top
+    (False: a missing policy is an error, so that a lost file cannot shrink the report unnoticed)."""
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -133,6 +137,42 @@ def _img(root: Path, png: Path, alt: str) -> str:
 
 
 # --------------------------------------------------------------------------- sections
+
+def narrow_to_shipped(cfg: ReportConfig) -> tuple[ReportConfig, list[str]]:
+    """``cfg`` with only the rows whose policy is shipped, and the names of those that are not.
+
+    Raises FileNotFoundError naming the first missing policy unless ``cfg.allow_missing``,
+    and also when nothing at all is shipped (there would be no report to write)."""
+    from .policies import shipped_policy_path
+
+    missing = []
+    for name in cfg.policy_names:
+        try:
+            shipped_policy_path(name, "pt", cfg.policy_dir)
+        except FileNotFoundError:
+            if not cfg.allow_missing:
+                raise
+            missing.append(name)
+    if not missing:
+        return cfg, []
+    rows = tuple(r for r in cfg.rows if r.policy not in missing)
+    if not rows:
+        raise FileNotFoundError(f"no shipped policy for the report (missing: {', '.join(missing)}; "
+                                f"looked in {cfg.policy_dir or 'src/scannav/policies'})")
+    courses = {r.course for r in rows}
+    return dataclasses.replace(
+        cfg, rows=rows, trajectory_courses=tuple(c for c in cfg.trajectory_courses if c in courses),
+        map_course=cfg.map_course if cfg.map_course in courses else rows[0].course), missing
+
+
+def _missing_banner(missing: list[str]) -> list[str]:
+    if not missing:
+        return []
+    names = ", ".join(f"`{m}`" for m in missing)
+    return [f"> **Partial report** (`--allow-missing`): no shipped policy {names} yet, so its Table 1 rows, "
+            "trajectories, learning curves and training row are absent below, and its targets are not "
+            "assessed.", ""]
+
 
 def _load_policies(cfg: ReportConfig) -> dict:
     """Every shipped policy the rows need (fails before anything is flown or written)."""
@@ -313,6 +353,7 @@ def build_report(cfg: ReportConfig, progress: bool = True) -> Path:
     from .report_flights import fly_table
     from .report_logs import read_logs
 
+    cfg, missing = narrow_to_shipped(cfg)
     policies = _load_policies(cfg)
     logs = [read_logs(cfg.logs_dir, name) for name in cfg.policy_names]
     n_courses = len({r.course for r in cfg.rows})
@@ -320,7 +361,7 @@ def build_report(cfg: ReportConfig, progress: bool = True) -> Path:
         with tqdm(total=cfg.episodes * (len(cfg.rows) + n_courses), desc="table 1", unit="ep",
                   dynamic_ncols=True, disable=not progress) as bar:
             table = fly_table(policies, cfg.rows, cfg.episodes, cfg.max_steps, cfg.untrained_seed, bar)
-        md = (_header(cfg) + _section_table(cfg, table) + _section_curves(cfg, logs, tmp)
+        md = (_header(cfg) + _missing_banner(missing) + _section_table(cfg, table) + _section_curves(cfg, logs, tmp)
               + _section_trajectories(cfg, table, tmp) + _section_map(cfg, policies, table, tmp)
               + _section_ablation(cfg, tmp) + _section_training(logs, policies) + _section_notes(cfg)
               + [SECTIONS[7], "",
