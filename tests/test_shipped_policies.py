@@ -3,10 +3,9 @@
 These test the shipped weights themselves, so a retrained or damaged file that
 no longer navigates fails here, not in a user's demo.
 
-No policy is shipped yet (issue 7 is open: the training runs have not reached
-the targets), so the module skips while ``scannav/policies/`` holds no ``.pt``.
-Shipping a policy (``scannav ship RUN --as NAME``) turns every test on; once both
-are shipped, delete the skip so that a lost file fails.
+``REQUIRED`` lists the policies that are shipped: a lost or broken file fails.
+A policy not shipped yet (issue 7 is open for it) skips; once it is shipped with
+``scannav ship RUN --as NAME``, add it to ``REQUIRED``.
 """
 
 import numpy as np
@@ -18,12 +17,24 @@ from scannav.policies import NAMES, available, shipped_policy_path
 from scannav.ship import MAX_POLICY_BYTES
 
 
-pytestmark = [pytest.mark.usefixtures("one_torch_thread"),
-              pytest.mark.skipif(not available(), reason="no policy shipped yet (issue 7 open)")]
+REQUIRED = ("static",)
+"""Shipped policies: their absence is a failure (dynamic is not shipped yet: issue 7 open)."""
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def _need(name: str) -> None:
+    if name not in REQUIRED and name not in available():
+        pytest.skip(f"no {name} policy shipped yet (issue 7 open)")
+
+
+def test_required_policies_are_known_names():
+    assert set(REQUIRED) <= set(NAMES)
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_shipped_policy_loads_in_both_formats(name):
+    _need(name)
     pt, onnx = shipped_policy_path(name, "pt"), shipped_policy_path(name, "onnx")
     assert pt.stat().st_size <= MAX_POLICY_BYTES and onnx.stat().st_size <= MAX_POLICY_BYTES
     pol, pol_onnx = load_policy(pt), load_policy(onnx)
@@ -38,6 +49,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 def test_static_policy_flies_the_static_course():
     """Issue 7: a 10-episode evaluation from the course start succeeds at least 8 times."""
+    _need("static")
     pol = load_policy(shipped_policy_path("static"))
     env = make_eval_env("static", policy_env_config(pol, None, None))
     result, _ = evaluate(env, pol.policy_fn(), episodes=10, seed=0, controller="static")
