@@ -29,7 +29,7 @@ test: $(STAMP)
 	OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=2 $(PY) -m pytest -q -x -p no:cacheprovider
 
 report: $(STAMP_RT)
-	$(PY) -m scannav report
+	$(PY) -m scannav report --allow-missing
 
 bench: $(STAMP)
 	$(PY) benchmarks/world_throughput.py --quick

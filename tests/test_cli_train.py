@@ -28,6 +28,13 @@ def test_train_writes_run_folder_and_resumes(tmp_path, capsys):
     assert "already exists" in capsys.readouterr().err
     assert main(["train", "--resume", "--total-steps", "256", "--name", "r", "--runs-dir", rd, "--no-progress"]) == 0
     assert runs.load_checkpoint(runs.latest_checkpoint(run))["counters"]["global_step"] == 256
+    assert runs.load_checkpoint(runs.latest_checkpoint(run))["train_config"]["torch_threads"] == 1  # the run's own
+    # --threads on --resume overrides the run's thread count (e.g. when a run sharing the cores stopped).
+    assert main(["train", "--resume", "--total-steps", "320", "--threads", "2", "--name", "r", "--runs-dir", rd,
+                 "--no-progress"]) == 0
+    data = runs.load_checkpoint(runs.latest_checkpoint(run))
+    assert data["counters"]["global_step"] == 320 and data["train_config"]["torch_threads"] == 2
+    assert runs.read_run_config(run)["train"]["torch_threads"] == 2
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path, capsys):

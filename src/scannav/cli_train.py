@@ -44,7 +44,10 @@ def register(sub) -> None:
     t.add_argument("--ent-coef", type=float, default=1e-3, help="c2, entropy bonus weight (default: 1e-3)")
     t.add_argument("--vf-coef", type=float, default=0.5, help="c1, value loss weight (default: 0.5)")
     t.add_argument("--checkpoint-every", type=int, default=10, help="checkpoint every K updates (default: 10)")
-    t.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+    t.add_argument("--threads", type=int, default=None,
+                   help="torch threads (default: 2; with --resume: the run's own, and a given value overrides it, "
+                        "e.g. when a run sharing the cores has stopped; float rounding then differs from an "
+                        "uninterrupted run)")
     t.add_argument("--bf16", choices=("auto", "on", "off"), default="off",
                    help="bfloat16 autocast of the conv trunks while training (default: off; auto = where the CPU has native bf16)")
     t.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: from the route length)")
@@ -60,7 +63,7 @@ def build_train_config(args):
                     num_minibatches=args.minibatches, learning_rate=args.lr, gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
-    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, torch_threads=args.threads, bf16=args.bf16,
+    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, torch_threads=2 if args.threads is None else args.threads, bf16=args.bf16,
                        checkpoint_every_updates=args.checkpoint_every, ppo=ppo)
 
 
@@ -93,7 +96,7 @@ def cmd_train(args) -> int:
         cfg = runs.read_run_config(run_dir)
         env_cfg = config_from_dict(EnvConfig, cfg["env"], where=f"{run_dir}/config.json: env")
         venv, save_fn, load_fn = make_envs(cfg["course"], env_cfg, int(cfg["num_envs"]))
-        trainer = Trainer.resume(venv, run_dir, total_env_steps=args.total_steps,
+        trainer = Trainer.resume(venv, run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  extra_state_fn=save_fn, load_extra_state_fn=load_fn)
     else:
         if runs.list_checkpoints(run_dir):

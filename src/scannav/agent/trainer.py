@@ -145,10 +145,12 @@ class Trainer:
 
     @classmethod
     def resume(cls, envs: VectorEnv, run_dir: str | Path, *, checkpoint: str | Path | None = None,
-               total_env_steps: int | None = None, extra_state_fn: ExtraStateFn | None = None,
+               total_env_steps: int | None = None, torch_threads: int | None = None,
+               extra_state_fn: ExtraStateFn | None = None,
                load_extra_state_fn: LoadExtraStateFn | None = None) -> "Trainer":
         """Continue a run from ``checkpoint`` (default: its newest). The config comes from the checkpoint;
-        ``total_env_steps`` may extend it. Episodes logged after the checkpoint are dropped from episodes.csv."""
+        ``total_env_steps`` may extend it and ``torch_threads`` replace its thread count (bit-identical
+        continuation needs the same count). Episodes logged after the checkpoint are dropped from episodes.csv."""
         run_dir = Path(run_dir)
         path = Path(checkpoint) if checkpoint is not None else runs.latest_checkpoint(run_dir)
         data = runs.load_checkpoint(path)
@@ -158,6 +160,8 @@ class Trainer:
             raise runs.CheckpointError(str(e)) from e
         if total_env_steps is not None:
             config = TrainConfig.from_dict({**config.to_dict(), "total_env_steps": int(total_env_steps)})
+        if torch_threads is not None:
+            config = TrainConfig.from_dict({**config.to_dict(), "torch_threads": int(torch_threads)})
         self = cls(envs, config, run_dir, run_config=data["run_config"], extra_state_fn=extra_state_fn,
                    load_extra_state_fn=load_extra_state_fn, _resuming=True)
         self._load_state(data, path)
