@@ -61,6 +61,28 @@ def test_ship_writes_small_loadable_policy_and_logs(tiny_run, tmp_path):
     assert [int(r.split(",")[1]) for r in prog[1:]] == [16, 32]
 
 
+def test_ship_keeps_only_the_logs_up_to_the_shipped_checkpoint(tiny_run, tmp_path):
+    """The run trained on past the shipped checkpoint (step 32): its later episodes and evals are not the
+    shipped weights' history and must not reach the shipped logs."""
+    import csv
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    with open(run / "episodes.csv") as f:
+        header = next(csv.reader(f))
+    later = ["48" if h == "global_step" else "0" for h in header]
+    with open(run / "episodes.csv", "a", newline="") as f:
+        csv.writer(f).writerow(later)
+    (run / "evals.csv").write_text("update,global_step,success_rate\n2,32,0.5\n3,48,0.9\n")
+    res = ship_run(run, "tiny", tmp_path / "pol", tmp_path / "logs")
+    with open(res.logs_dir / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows and all(int(r["global_step"]) <= 32 for r in rows)
+    with open(run / "episodes.csv") as f:
+        assert len(rows) == sum(1 for _ in f) - 2  # every earlier row kept, the later one dropped
+    assert (res.logs_dir / "evals.csv").read_text() == "update,global_step,success_rate\n2,32,0.5\n"
+
+
 def test_ship_refuses_bad_input_and_leaves_nothing(tiny_run, tmp_path):
     with pytest.raises(ValueError, match="policy name"):
         ship_run(tiny_run, "../evil", tmp_path / "pol", tmp_path / "logs")

@@ -80,6 +80,21 @@ def progress_rows(run_dir: Path) -> list[dict[str, float]]:
     return rows
 
 
+def _copy_csv_until(src: Path, dst: Path, max_step: int) -> None:
+    """Copy a run CSV with a ``global_step`` column, keeping the rows at or before ``max_step``."""
+    with open(src, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None or "global_step" not in header:
+            raise ValueError(f"{src}: no global_step column in the header {header}")
+        col = header.index("global_step")
+        rows = [r for r in reader if r and int(float(r[col])) <= max_step]
+    with open(dst, "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(header)
+        w.writerows(rows)
+
+
 def _write_csv(path: Path, rows: list[dict[str, Any]], columns: tuple[str, ...]) -> None:
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns)
@@ -115,7 +130,11 @@ def ship_run(run_dir: str | Path, name: str, policies_dir: str | Path, logs_dir:
         logs_tmp.mkdir()
         for f in LOG_FILES:
             if (run_dir / f).is_file():
-                shutil.copy2(run_dir / f, logs_tmp / f)
+                if f.endswith(".csv"):
+                    # The run may have trained on after this checkpoint: keep only the history of these weights.
+                    _copy_csv_until(run_dir / f, logs_tmp / f, int(data["counters"]["global_step"]))
+                else:
+                    shutil.copy2(run_dir / f, logs_tmp / f)
         prog = [r for r in progress_rows(run_dir) if r["global_step"] <= data["counters"]["global_step"]]
         _write_csv(logs_tmp / "progress.csv", prog, ("update", "global_step", "train_wall_s", "steps_per_s"))
         cfg = json.loads((run_dir / "config.json").read_text())
