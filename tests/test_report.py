@@ -141,7 +141,8 @@ def test_quick_report_end_to_end(inputs, tmp_path, capsys):
     assert md.count("untrained (random init)") >= 3
     assert ">= 90% | not met" in md and ">= 80% | not met" in md and md.count("aim >= 50% | not met") == 2
     assert "0 of 4 targets met" in md
-    assert "Zero-shot on unknown: the run configs say static on static, dynamic on dynamic." in md
+    assert ("Zero-shot on unknown: per the run configs, the static policy was trained on static, the dynamic "
+            "policy was trained on dynamic, never on it.") in md
     # Logs: time to 90 % from evals.csv joined with progress.csv; dynamic never reaches 80 %.
     assert "| static | 90% | 3,000 | 2.5 min |" in md
     assert "| dynamic | 80% | not reached | not reached | best 30% |" in md

@@ -190,9 +190,10 @@ def zero_shot_note(table: Table) -> str:
     if seen:
         return ("**Not zero-shot:** " + ", ".join(f"{r.controller} was trained on {r.trained_on}" for r in seen)
                 + ".")
-    trained = dict.fromkeys(f"{r.controller} on {r.trained_on or 'an unrecorded course'}" for r in unknown)
-    return (f"Zero-shot on {', '.join(dict.fromkeys(r.row.course for r in unknown))}: the run configs say "
-            f"{', '.join(trained)}.")
+    trained = dict.fromkeys(f"the {r.controller} policy was trained on {r.trained_on or 'an unrecorded course'}"
+                            for r in unknown)
+    return (f"Zero-shot on {', '.join(dict.fromkeys(r.row.course for r in unknown))}: per the run configs, "
+            f"{', '.join(trained)}, never on it.")
 
 
 # --------------------------------------------------------------------------- figures
