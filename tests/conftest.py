@@ -1,5 +1,6 @@
 """Shared fixtures."""
 
+import numba
 import pytest
 import torch
 
@@ -11,3 +12,12 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(autouse=True)
+def restore_thread_counts():
+    """CLI commands call scannav.threads.single_env_threads(); give the next test the counts it started with."""
+    t, n = torch.get_num_threads(), numba.get_num_threads()
+    yield
+    torch.set_num_threads(t)
+    numba.set_num_threads(n)

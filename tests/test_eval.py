@@ -326,3 +326,15 @@ def test_video_frames_and_files(tmp_path):
     with pytest.raises(ValueError, match="format"):
         write_video(frames, tmp_path / "ep.avi")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.mp4"]          # GIFs: see test_cli_eval
+
+
+def test_single_env_threads_sets_one_torch_and_one_numba_thread():
+    """Batch-1 commands (eval, play, watch, report, demo) run single-threaded (scannav.threads)."""
+    import numba
+
+    from scannav.threads import single_env_threads
+
+    torch.set_num_threads(2)
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    single_env_threads()
+    assert torch.get_num_threads() == 1 and numba.get_num_threads() == 1

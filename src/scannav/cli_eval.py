@@ -15,16 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from .env.config import OBS_MODES
+from .threads import single_env_threads
 
 DEFAULT_COURSE = "static"
-
-
-def _torch_threads() -> None:
-    import torch
-
-    # Batch-1 inference is latency bound: one torch thread is as fast, and it does not fight numba's
-    # ray-casting pool for the cores (2 torch threads measured ~10x slower on a loaded 2-core machine).
-    torch.set_num_threads(1)
 
 
 def resolve_run_path(arg: str, runs_dir: str | Path = "runs") -> Path:
@@ -78,7 +71,7 @@ def cmd_eval(args) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.trajectories < 0:
         raise ValueError(f"--trajectories must be >= 0, got {args.trajectories}")
-    _torch_threads()
+    single_env_threads()
     policy = _load(args, args.obs_mode or "rgbd")
     courses = args.course or [_run_course(policy) or DEFAULT_COURSE]
     cfg = policy_env_config(policy, args.obs_mode, args.max_steps)
@@ -144,7 +137,7 @@ def cmd_play(args) -> int:
         raise ValueError(f"--fps must be > 0, got {args.fps}")
     if args.map3d and not args.voxel > 0:
         raise ValueError(f"--voxel must be > 0, got {args.voxel}")
-    _torch_threads()
+    single_env_threads()
     policy = _load(args, "rgbd")
     course = args.course or _run_course(policy) or DEFAULT_COURSE
     # Record RGB and depth for the video whatever the policy reads; it is fed only its own keys.
@@ -193,7 +186,7 @@ def _policy_args(p: argparse.ArgumentParser) -> None:
 def cmd_watch(args) -> int:
     from .eval.watch import WatchConfig, watch, watch_once
 
-    _torch_threads()
+    single_env_threads()
     run_dir = resolve_run_path(args.run, args.runs_dir)
     cfg = WatchConfig(episodes=args.episodes, seed=args.seed, every_s=args.every)
     if args.once:

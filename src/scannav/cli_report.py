@@ -14,13 +14,13 @@ from pathlib import Path
 
 
 def cmd_report(args) -> int:
-    from .cli_eval import _torch_threads
+    from .threads import single_env_threads
     from .report import QUICK_EPISODES, ReportConfig, build_report
 
     episodes = args.episodes if args.episodes is not None else (QUICK_EPISODES if args.quick else 100)
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
-    _torch_threads()
+    single_env_threads()
     cfg = ReportConfig(out_dir=Path(args.out), policy_dir=Path(args.policies) if args.policies else None,
                        logs_dir=Path(args.logs), notes=Path(args.notes), episodes=episodes, quick=args.quick,
                        allow_missing=args.allow_missing)

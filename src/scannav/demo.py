@@ -70,9 +70,9 @@ def run_demo(out_dir: str = "out/demo", episodes: int = 10, seed: int = 0, cours
     """Fly each course ``episodes`` times from the start; write the table, figures and videos to ``out_dir``."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    import torch
+    from .threads import single_env_threads
 
-    torch.set_num_threads(1)  # batch-1 inference: one thread is fastest and leaves numba its cores
+    single_env_threads()  # one env at a time: more threads only fight over the cores (scannav.threads)
     from .agent.inference import random_init_policy
     from .eval.video import episode_frames, fly_and_capture, write_video
 
