@@ -141,13 +141,13 @@ def test_dynamic_includes_static_and_movers_stay_in_hall():
             assert m.axis == (0.0, 1.0, 0.0)
             # Slides until it reaches each side wall of the hall, never through it.
             assert ext[0][0][1] == pytest.approx(b.lo_m[1]) and ext[1][1][1] == pytest.approx(b.hi_m[1])
-            # "Slightly slower than the UAV": 0.6 m per UAV action at most, one mover step per 3 actions.
-            assert 1.2 <= m.step_m <= 1.7
+            # "Slightly slower than the UAV": it flies 0.6 m per action at most; movers step every action.
+            assert 0.4 <= m.step_m < 0.6
         else:
             assert m.axis == (0.0, 0.0, 1.0)
             # Between the ground and 3.0 m (paper §4.1).
             assert ext[0][0][2] == pytest.approx(0.0) and ext[1][1][2] == pytest.approx(3.0)
-            assert m.step_m / 3 < 0.3  # slower than the UAV climbs (0.3 m per action)
+            assert m.step_m < 0.3  # slower than the UAV climbs (0.3 m per action)
 
 
 # ----------------------------------------------------------------------------- composites

@@ -68,7 +68,7 @@ def test_schedule_counts_three_actions_per_mover_step():
 
 
 def test_world_movers_step_once_every_three_actions_and_stay_in_limits():
-    w = WorldBatch(course_with_movers(), WorldConfig(), 1)
+    w = WorldBatch(course_with_movers(), WorldConfig(mover_every_n_actions=3), 1)
     w.reset(0, (0.0, 0.0, 1.5), 0.0, np.random.default_rng(4))
     table = w.movers
     s_prev, d_prev = w.mover_s_m[0].copy(), w.mover_dir[0].copy()
@@ -97,7 +97,7 @@ def test_world_movers_step_once_every_three_actions_and_stay_in_limits():
 
 
 def test_mover_moves_continuously_during_its_action():
-    w = WorldBatch(course_with_movers(), WorldConfig(), 1)
+    w = WorldBatch(course_with_movers(), WorldConfig(mover_every_n_actions=3), 1)
     w.reset(0, (0.0, 0.0, 1.5), 0.0, None)  # s0: wall at 0.2 moving +, net at its top limit 1.3
     for _ in range(2):
         res = w.step(np.array([[-1.0, 0.0, 0.0]]), trace=True)

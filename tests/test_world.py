@@ -231,9 +231,10 @@ def test_shipped_course_random_flights_never_penetrate(name):
     assert crashes > 0  # the random pilot does hit things: the checks above were exercised
 
 
-def test_dynamic_course_movers_follow_the_schedule():
+@pytest.mark.parametrize("every_n", [1, 3])
+def test_dynamic_course_movers_follow_the_schedule(every_n):
     course = load_course("dynamic")
-    w = WorldBatch(course, WorldConfig(), 1)
+    w = WorldBatch(course, WorldConfig(mover_every_n_actions=every_n), 1)
     w.reset(0, course.start.region.center_m, 0.0, np.random.default_rng(1))
     table = w.movers
     moved = []
@@ -242,4 +243,16 @@ def test_dynamic_course_movers_follow_the_schedule():
         w.step(np.array([[-1.0, 0.0, 0.0]]))
         moved.append(not np.array_equal(s, w.mover_s_m[0]))
         assert np.all(w.mover_s_m[0] >= table.s_min_m) and np.all(w.mover_s_m[0] <= table.s_max_m)
-    assert moved == [(k + 1) % 3 == 0 for k in range(30)]
+    assert moved == [(k + 1) % every_n == 0 for k in range(30)]
+
+
+def test_dynamic_obstacles_are_slightly_slower_than_the_uav_at_every_action():
+    """Default schedule (paper §4.1: constant speed, slightly slower than the UAV): each action moves a
+    wall 0.5 m (< the UAV's 0.6 m forward step) and a net 0.2 m (< its 0.3 m climb step)."""
+    cfg = WorldConfig()
+    assert cfg.mover_every_n_actions == 1
+    course = load_course("dynamic")
+    fl = cfg.flight
+    for m in course.movers:
+        limit = fl.max_climb_step_m if abs(m.axis[2]) > 0.5 else fl.max_forward_step_m
+        assert 0.5 * limit <= m.step_m < limit, (m.name, m.step_m)

@@ -106,5 +106,11 @@ class WorldConfig:
     """The onboard RGB-D camera."""
     flight: FlightConfig = field(default_factory=FlightConfig)
     """Waypoint mapping and tracking limits."""
-    mover_every_n_actions: int = 3
-    """Dynamic obstacles advance one step every this many UAV actions (paper §6: 'for every three moves of the UAV, dynamic obstacles move one step')."""
+    mover_every_n_actions: int = 1
+    """Dynamic obstacles advance one ``step_m`` every this many UAV actions.
+
+    The paper says both "for every three moves of the UAV, dynamic obstacles move one step" and that
+    they move "at a constant speed", "slightly slower than the moving speed of the UAV" (§4.1, §6).
+    Stepping every third action (3) at the same average speed makes a wall sweep 1.5 m in one action,
+    2.5x the UAV's 0.6 m, where no dodge is possible; at 1 the courses' steps are a third as long and
+    the obstacles keep that average speed at every instant (reports/notes.md). 3 remains available."""

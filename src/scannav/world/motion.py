@@ -5,10 +5,11 @@ a travel parameter ``s`` in ``[s_min_m, s_max_m]`` (metres) and a direction
 ``dir`` in ``{-1, +1}``. The primitives riding on it are offset by
 ``axis * s`` (see :mod:`scannav.world.geometry`).
 
-Schedule (paper §6: "for every three moves of the UAV, dynamic obstacles move
-one step"): counting the UAV actions since the last reset from 0, action ``k``
-moves the movers iff ``(k + 1) % every_n == 0`` -- with ``every_n = 3`` that is
-actions 2, 5, 8, ... so exactly one mover step per three UAV actions. During such
+Schedule: counting the UAV actions since the last reset from 0, action ``k``
+moves the movers iff ``(k + 1) % every_n == 0``. The default ``every_n = 1``
+moves them on every action, at the constant speed the paper describes ("slightly
+slower than the UAV", §4.1); ``every_n = 3`` is its "for every three moves of the
+UAV, dynamic obstacles move one step" (§6): actions 2, 5, 8, ... During such
 an action the mover travels its ``step_m`` *continuously* over the action
 period (constant speed), so the swept collision in :mod:`scannav.world.flight`
 sees it moving rather than teleporting.

@@ -4,10 +4,12 @@
 #    travel limits are the hall walls, s in [-2.25, 2.25] m.
 #  * Nets (1.2 m tall, full width) rise and fall between the ground and 3.0 m:
 #    bottom from 0 to 1.8 m, top from 1.2 to 3.0 m.
-#  * Obstacles step once every three UAV actions (WorldConfig.mover_every_n_actions,
-#    paper §6) and "slightly slower than the UAV": walls 1.5 m per step (0.5 m per
-#    UAV action, the UAV flies up to 0.6 m), nets 0.6 m per step (0.2 m per action,
-#    the UAV climbs up to 0.3 m).
+#  * Obstacles move "at a constant speed", "slightly slower than the UAV" (paper
+#    §4.1, §6): one step per UAV action (WorldConfig.mover_every_n_actions = 1),
+#    walls 0.5 m per action (the UAV flies up to 0.6 m), nets 0.2 m per action (the
+#    UAV climbs up to 0.3 m). The paper's "one step every three UAV moves" at the
+#    same average speed (1.5 m / 0.6 m steps, mover_every_n_actions = 3) swept a wall
+#    2.5x faster than the UAV can fly during its step (reports/notes.md).
 # s0 places each mover off the reference route; episodes re-randomise them (§6).
 include: static
 name: dynamic
@@ -22,7 +24,7 @@ elements:
      color: [70, 30, 30]}
 
 movers:
-  - {name: moving_wall_1, elements: [moving_wall_1], axis: [0, 1, 0], limits: [-2.25, 2.25], step: 1.5, s0: -2.25}
-  - {name: moving_wall_2, elements: [moving_wall_2], axis: [0, 1, 0], limits: [-2.25, 2.25], step: 1.5, s0: 2.25}
-  - {name: moving_net_1, elements: [moving_net_1], axis: [0, 0, 1], limits: [0.0, 1.8], step: 0.6, s0: 0.0}
-  - {name: moving_net_2, elements: [moving_net_2], axis: [0, 0, 1], limits: [0.0, 1.8], step: 0.6, s0: 1.8}
+  - {name: moving_wall_1, elements: [moving_wall_1], axis: [0, 1, 0], limits: [-2.25, 2.25], step: 0.5, s0: -2.25}
+  - {name: moving_wall_2, elements: [moving_wall_2], axis: [0, 1, 0], limits: [-2.25, 2.25], step: 0.5, s0: 2.25}
+  - {name: moving_net_1, elements: [moving_net_1], axis: [0, 0, 1], limits: [0.0, 1.8], step: 0.2, s0: 0.0}
+  - {name: moving_net_2, elements: [moving_net_2], axis: [0, 0, 1], limits: [0.0, 1.8], step: 0.2, s0: 1.8}
