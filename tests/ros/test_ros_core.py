@@ -220,3 +220,12 @@ def test_rgb_only_policy_without_detection_needs_no_depth(tiny):
     core.set_odometry(pose_at(1.0), 0.0)
     c = core.tick(0.0)
     assert c.mode == FLY and c.detection is None and c.reward_terms == {}
+
+
+def test_core_with_the_detector_runs_numba_on_one_thread():
+    """One frame per tick: the detector's numba pool would only add latency (scannav.threads)."""
+    import numba
+
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    PolicyCore(Scripted(), CoreConfig(detect=True))
+    assert numba.get_num_threads() == 1

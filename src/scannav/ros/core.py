@@ -143,6 +143,9 @@ class PolicyCore:
         self._period_s = 1.0 / cfg.rate_hz
         self._next_cmd_s = -math.inf
         if cfg.detect:  # compile / load the detector's numba kernel now, not on the first flown tick
+            from scannav.threads import single_numba_thread
+
+            single_numba_thread()  # one frame per tick: a thread pool only adds latency (scannav.threads)
             h, w = self.image_hw
             warm = replace(cfg.camera, width_px=w, height_px=h)
             ObstacleDetector(warm, cfg.detector, cfg.seed).detect(np.full((h, w), warm.max_range_m, np.float32),
