@@ -13,7 +13,8 @@ from __future__ import annotations
 
 
 def single_numba_thread() -> None:
-    """Run numba's parallel kernels on the calling thread only (no torch import: the ROS node's path).
+    """Run numba's parallel kernels on one thread, for calls from the calling thread (numba's count is
+    per thread, so call it on the thread that runs the kernels). No torch import: the ROS node's path.
 
     The onboard detector on one 64x64 frame: 0.05-0.09 ms on one thread, 7.8 ms with a 2-thread
     pool on the 2-core machine while another process used the cores."""
@@ -23,7 +24,7 @@ def single_numba_thread() -> None:
 
 
 def single_env_threads() -> None:
-    """Use one torch thread and one numba thread in this process from now on."""
+    """One torch thread for the process, one numba thread for kernels launched from the calling thread."""
     import torch
 
     torch.set_num_threads(1)

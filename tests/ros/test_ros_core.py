@@ -222,10 +222,27 @@ def test_rgb_only_policy_without_detection_needs_no_depth(tiny):
     assert c.mode == FLY and c.detection is None and c.reward_terms == {}
 
 
-def test_core_with_the_detector_runs_numba_on_one_thread():
-    """One frame per tick: the detector's numba pool would only add latency (scannav.threads)."""
+def test_core_with_the_detector_runs_numba_on_one_thread(tiny):
+    """One frame per tick: the detector's numba pool would only add latency (scannav.threads). numba's
+    thread count is per thread, so it must hold on the thread that ticks, like the node's tick thread."""
+    import threading
+
     import numba
 
-    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
-    PolicyCore(Scripted(), CoreConfig(detect=True))
-    assert numba.get_num_threads() == 1
+    seen = []
+
+    class Spy(Scripted):
+        def act(self, obs):  # called by the tick right after the detector ran
+            seen.append(numba.get_num_threads())
+            return super().act(obs)
+
+    core = PolicyCore(Spy(), CoreConfig(detect=True, rate_hz=5.0))
+
+    def tick_thread():
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        run(core, Feeder(tiny), 0.0, 0.5, lambda t: pose_at(1.0))
+
+    t = threading.Thread(target=tick_thread)
+    t.start()
+    t.join()
+    assert seen and all(n == 1 for n in seen), seen

@@ -117,6 +117,8 @@ def test_scripted_policy_flies_the_sim_and_rosbag_records_it(sim, roscore, recor
     node = PolicyNode(ScriptedForward(), PolicyNodeConfig(core=CoreConfig(rate_hz=RATE_HZ), topics=TOPICS))
     records = []
     node.core.listeners.append(records.append)
+    out_cmds = []  # every command the node published, in order: decisions and watchdog holds alike
+    node.command_listeners.append(lambda t, cmd: out_cmds.append(cmd))
     try:
         ros_helpers.wait_connected(node.pub_pose, 2)  # our recorder and rosbag
         ros_helpers.wait_connected(node.pub_dist, 2)
@@ -141,8 +143,12 @@ def test_scripted_policy_flies_the_sim_and_rosbag_records_it(sim, roscore, recor
         np.testing.assert_allclose(r.command.pos_world_m, p + [STEP_M * math.cos(yaw), STEP_M * math.sin(yaw), 0.0],
                                    atol=1e-9)
     sent = [xyz(m.pose.position) for _, m in cmds]
-    made = [r.command.pos_world_m for r in records][:len(sent)]
-    np.testing.assert_allclose(sent, made, atol=1e-12)  # what went over the wire is what the core decided
+    made = [c.pos_world_m for c in out_cmds][:len(sent)]
+    # What went over the wire is what the node published. (Not only the core's decisions: on a loaded
+    # machine a late frame makes the watchdog publish a hold, which PolicyCore.listeners do not see.)
+    np.testing.assert_allclose(sent, made, atol=1e-12)
+    decided = {tuple(r.command.pos_world_m) for r in fly}
+    assert sum(tuple(c.pos_world_m) in decided for c in out_cmds) >= len(fly) - 1
     # 3. The drone advanced along +x, straight and level, without touching anything.
     end = xyz(odom.snapshot()[-1][1].pose.pose.position)
     print(f"flew {end[0] - start[0]:.2f} m along +x in {FLY_S} s at {RATE_HZ} Hz")
@@ -157,7 +163,8 @@ def test_scripted_policy_flies_the_sim_and_rosbag_records_it(sim, roscore, recor
     assert published[-1] < published[0] - 0.5  # getting closer to the pillar
     assert diags.snapshot()[-1][1].status[0].values[0].value in ("fly", "hold")
     # 5. rosbag record captured every topic with the right types and about the right counts.
-    assert rc == 0 and bag_path.exists(), "rosbag did not write its bag on SIGINT"
+    assert bag_path.exists(), f"rosbag did not write its bag on SIGINT (exit status {rc})"
+    assert rc == 0, f"rosbag record exited with {rc} on SIGINT (its bag was written)"
     with rosbag.Bag(str(bag_path)) as b:
         info = b.get_type_and_topic_info().topics
         bag_cmds = [m for _, m, _ in b.read_messages(topics=[TOPICS.resolve("command_pose")])]

@@ -39,6 +39,7 @@ import numpy as np
 from scannav.config import CameraConfig, FlightConfig
 from scannav.env.rewards import RewardConfig, collision_reward
 from scannav.perception.obstacles import Detection, DetectorConfig, ObstacleDetector
+from scannav.threads import single_numba_thread
 from scannav.world.flight import action_to_waypoint
 
 from .image_codec import ImageFormatError, Intrinsics, camera_config_from_intrinsics, fit_image, fit_intrinsics
@@ -143,9 +144,6 @@ class PolicyCore:
         self._period_s = 1.0 / cfg.rate_hz
         self._next_cmd_s = -math.inf
         if cfg.detect:  # compile / load the detector's numba kernel now, not on the first flown tick
-            from scannav.threads import single_numba_thread
-
-            single_numba_thread()  # one frame per tick: a thread pool only adds latency (scannav.threads)
             h, w = self.image_hw
             warm = replace(cfg.camera, width_px=w, height_px=h)
             ObstacleDetector(warm, cfg.detector, cfg.seed).detect(np.full((h, w), warm.max_range_m, np.float32),
@@ -230,7 +228,12 @@ class PolicyCore:
             obs["rgb"] = rgb
         if "depth" in self.obs_keys:
             obs["depth"] = depth[:, :, None]
-        det = detector.detect(depth, pose.rot_world_body) if detector is not None else None
+        det = None
+        if detector is not None:
+            # One frame per tick: a numba pool only adds latency (scannav.threads). The setting is per
+            # thread, so it is made here, on whichever thread ticks.
+            single_numba_thread()
+            det = detector.detect(depth, pose.rot_world_body)
         if det is not None and det.collision and self.cfg.hold_on_collision:
             return self._hold(now_s, pose, f"onboard collision (obstacle at {det.min_distance_m:.2f} m)")
         try:
