@@ -28,6 +28,12 @@ REPO = Path(__file__).resolve().parents[2]
 def pytest_configure(config):
     # Debian's rospy (1.15) still calls Condition.notifyAll(); nothing we can act on.
     config.addinivalue_line("filterwarnings", r"ignore:notifyAll\(\) is deprecated:DeprecationWarning")
+    # The tests stop ROS processes with SIGINT, as Ctrl-C would. A shell that starts the suite in the
+    # background (`cmd &` without job control) makes SIGINT ignored, children inherit that, and then
+    # `rosbag record`'s wrapper never sees it (it exited 1 after its recorder child had closed the bag).
+    # A handler, unlike "ignored", is reset to the default in every child we exec.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def require_ros() -> None:
