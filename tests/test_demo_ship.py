@@ -83,6 +83,28 @@ def test_ship_keeps_only_the_logs_up_to_the_shipped_checkpoint(tiny_run, tmp_pat
     assert (res.logs_dir / "evals.csv").read_text() == "update,global_step,success_rate\n2,32,0.5\n"
 
 
+def test_watch_evaluates_the_newest_checkpoint_once_and_keeps_the_good_ones(tiny_run, tmp_path):
+    from scannav.eval.watch import KEPT_DIR, WatchConfig, read_evals, watch_once
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    ckpt = runs.latest_checkpoint(run)
+    # The untrained tiny run scores 0 from the start: a bar of 1.0 keeps nothing, and leaves no temp file.
+    row = watch_once(run, WatchConfig(episodes=2, keep_above=1.0))
+    assert row["checkpoint"] == ckpt.name and row["global_step"] == 32 and row["success_rate"] == 0.0
+    assert watch_once(run, WatchConfig(episodes=2, keep_above=1.0)) is None  # already evaluated
+    assert [int(r["global_step"]) for r in read_evals(run)] == [32]
+    assert not list((run / KEPT_DIR).iterdir())
+    # A bar of 0 keeps it: a loadable copy, the same bytes as the trainer's file.
+    (run / "evals.csv").unlink()
+    watch_once(run, WatchConfig(episodes=2, keep_above=0.0))
+    kept = run / KEPT_DIR / ckpt.name
+    assert kept.read_bytes() == ckpt.read_bytes() and load_policy(kept).counters["global_step"] == 32
+    assert [p.name for p in (run / KEPT_DIR).iterdir()] == [ckpt.name]
+    with pytest.raises(ValueError, match="keep_above"):
+        WatchConfig(keep_above=1.5)
+
+
 def test_ship_refuses_bad_input_and_leaves_nothing(tiny_run, tmp_path):
     with pytest.raises(ValueError, match="policy name"):
         ship_run(tiny_run, "../evil", tmp_path / "pol", tmp_path / "logs")

@@ -188,7 +188,7 @@ def cmd_watch(args) -> int:
 
     single_env_threads()
     run_dir = resolve_run_path(args.run, args.runs_dir)
-    cfg = WatchConfig(episodes=args.episodes, seed=args.seed, every_s=args.every)
+    cfg = WatchConfig(episodes=args.episodes, seed=args.seed, every_s=args.every, keep_above=args.keep_above)
     if args.once:
         row = watch_once(run_dir, cfg)
         print(row if row is not None else f"{run_dir}: no new checkpoint")
@@ -207,6 +207,9 @@ def register(sub) -> None:
     w.add_argument("--episodes", type=int, default=20, help="episodes per checkpoint (default: 20)")
     w.add_argument("--seed", type=int, default=10_000, help="first episode seed (default: 10000)")
     w.add_argument("--every", type=float, default=120.0, help="seconds between looks (default: 120)")
+    w.add_argument("--keep-above", type=float, default=None, metavar="RATE",
+                   help="copy every checkpoint whose success from the start is >= RATE (0-1) into <run>/kept/, "
+                        "out of the trainer's rotation (default: keep none)")
     w.add_argument("--until-step", type=int, help="stop after a checkpoint at or past this env step")
     w.add_argument("--once", action="store_true", help="evaluate the newest checkpoint once and exit")
     w.add_argument("--runs-dir", default="runs", help="where run names are looked up (default: runs)")

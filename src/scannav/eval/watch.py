@@ -19,12 +19,15 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from .. import runs
 
+KEPT_DIR = "kept"
+"""Folder under the run where :attr:`WatchConfig.keep_above` keeps checkpoints."""
 EVALS_CSV = "evals.csv"
 COLUMNS = ("update", "global_step", "episodes", "seed", "success_rate", "crash_rate", "collision_rate",
            "timeout_rate", "mean_return", "mean_steps", "checkpoint", "unix_time")
@@ -40,12 +43,18 @@ class WatchConfig:
     """Episode k is reset with seed ``seed + k`` (disjoint from the report's 0..99)."""
     every_s: float = 120.0
     """Seconds between looks for a new checkpoint."""
+    keep_above: float | None = None
+    """Keep every checkpoint whose success from the start is at least this, in ``<run>/kept/``, out of
+    the trainer's rotation (it keeps only its newest few), so that a good one can still be shipped
+    (None: keep none). The success moves a lot between neighbouring checkpoints (reports/notes.md)."""
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ValueError(f"WatchConfig.episodes must be >= 1, got {self.episodes}")
         if self.every_s < 0:
             raise ValueError(f"WatchConfig.every_s must be >= 0, got {self.every_s}")
+        if self.keep_above is not None and not 0.0 <= self.keep_above <= 1.0:
+            raise ValueError(f"WatchConfig.keep_above must be in [0, 1] or None, got {self.keep_above}")
 
 
 def read_evals(run_dir: str | Path) -> list[dict[str, float]]:
@@ -111,10 +120,25 @@ def watch_once(run_dir: str | Path, cfg: WatchConfig) -> dict[str, object] | Non
         update = int(ckpt.stem.split("_")[-1])
         if update in done:
             return None
+        kept = run_dir / KEPT_DIR
+        tmp = kept / f".tmp-{ckpt.name}"
         try:
-            row = evaluate_checkpoint(ckpt, cfg)
+            if cfg.keep_above is None:
+                row = evaluate_checkpoint(ckpt, cfg)
+            else:
+                # Evaluate a private copy: the trainer may prune the original meanwhile, and the copy
+                # is what gets kept (renamed into place only when it scored, so never half-written).
+                kept.mkdir(exist_ok=True)
+                shutil.copyfile(ckpt, tmp)
+                row = {**evaluate_checkpoint(tmp, cfg), "checkpoint": ckpt.name}
         except (runs.CheckpointError, FileNotFoundError):
+            tmp.unlink(missing_ok=True)
             continue  # pruned by the trainer while we read it: try the next newest
+        try:
+            if cfg.keep_above is not None and float(row["success_rate"]) >= cfg.keep_above:
+                os.replace(tmp, kept / ckpt.name)
+        finally:
+            tmp.unlink(missing_ok=True)
         append_row(run_dir, row)
         return row
     return None
