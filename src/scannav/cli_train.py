@@ -63,7 +63,8 @@ def build_train_config(args):
                     num_minibatches=args.minibatches, learning_rate=args.lr, gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
-    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, torch_threads=2 if args.threads is None else args.threads, bf16=args.bf16,
+    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, bf16=args.bf16,
+                       **({} if args.threads is None else {"torch_threads": args.threads}),
                        checkpoint_every_updates=args.checkpoint_every, ppo=ppo)
 
 

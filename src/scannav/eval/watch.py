@@ -79,9 +79,8 @@ def _evaluated_updates(run_dir: Path) -> set[int]:
 def evaluate_checkpoint(ckpt: Path, cfg: WatchConfig) -> dict[str, object]:
     """One evals.csv row for checkpoint ``ckpt`` (raises CheckpointError if it cannot be read)."""
     from ..agent.inference import load_policy
-    from .evaluate import policy_env_config
     from ..env.scan_env import ScanNavEnv
-    from .evaluate import evaluate
+    from .evaluate import evaluate, policy_env_config
 
     policy = load_policy(ckpt)
     course = (policy.run_config or {}).get("course") or "static"
