@@ -94,6 +94,7 @@ def test_watch_evaluates_the_newest_checkpoint_once_and_keeps_the_good_ones(tiny
     assert row["checkpoint"] == ckpt.name and row["global_step"] == 32 and row["success_rate"] == 0.0
     assert watch_once(run, WatchConfig(episodes=2, keep_above=1.0)) is None  # already evaluated
     assert [int(r["global_step"]) for r in read_evals(run)] == [32]
+    assert b"\r" not in (run / "evals.csv").read_bytes()  # LF, like every other CSV the runs write
     assert not list((run / KEPT_DIR).iterdir())
     # A bar of 0 keeps it: a loadable copy, the same bytes as the trainer's file.
     (run / "evals.csv").unlink()

@@ -101,7 +101,7 @@ def append_row(run_dir: Path, row: dict[str, object]) -> None:
     path = run_dir / EVALS_CSV
     new = not path.is_file() or path.stat().st_size == 0
     with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w = csv.DictWriter(f, fieldnames=COLUMNS, lineterminator="\n")
         if new:
             w.writeheader()
         w.writerow(row)
