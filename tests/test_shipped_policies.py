@@ -17,8 +17,8 @@ from scannav.policies import NAMES, available, shipped_policy_path
 from scannav.ship import MAX_POLICY_BYTES
 
 
-REQUIRED = ("static",)
-"""Shipped policies: their absence is a failure (dynamic is not shipped yet: issue 7 open)."""
+REQUIRED = ("static", "dynamic")
+"""Shipped policies: their absence is a failure."""
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -47,10 +47,14 @@ def test_shipped_policy_loads_in_both_formats(name):
     assert pol.counters["global_step"] > 0
 
 
-def test_static_policy_flies_the_static_course():
-    """Issue 7: a 10-episode evaluation from the course start succeeds at least 8 times."""
-    _need("static")
-    pol = load_policy(shipped_policy_path("static"))
-    env = make_eval_env("static", policy_env_config(pol, None, None))
-    result, _ = evaluate(env, pol.policy_fn(), episodes=10, seed=0, controller="static")
-    assert result.success_rate >= 0.8, f"shipped static policy: {result.success_rate:.0%} success from the start"
+@pytest.mark.parametrize("name", NAMES)
+def test_shipped_policy_flies_its_course(name):
+    """Issue 7: a 10-episode evaluation from the course start succeeds at least 8 times (static; the
+    dynamic policy scored 92.5 % on 200 validation episodes, so 8 of 10 is a bar it clears, not a
+    coin toss), and no success includes a ground-truth collision."""
+    _need(name)
+    pol = load_policy(shipped_policy_path(name))
+    env = make_eval_env(name, policy_env_config(pol, None, None))
+    result, _ = evaluate(env, pol.policy_fn(), episodes=10, seed=0, controller=name)
+    assert result.success_rate >= 0.8, f"shipped {name} policy: {result.success_rate:.0%} success from the start"
+    assert not any(e["success"] and e["crash"] for e in result.per_episode)
