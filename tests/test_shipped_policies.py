@@ -3,9 +3,7 @@
 These test the shipped weights themselves, so a retrained or damaged file that
 no longer navigates fails here, not in a user's demo.
 
-``REQUIRED`` lists the policies that are shipped: a lost or broken file fails.
-A policy not shipped yet (issue 7 is open for it) skips; once it is shipped with
-``scannav ship RUN --as NAME``, add it to ``REQUIRED``.
+Every name in ``scannav.policies.NAMES`` is shipped: a lost or broken file fails.
 """
 
 import numpy as np
@@ -13,28 +11,19 @@ import pytest
 
 from scannav.agent.inference import load_policy
 from scannav.eval.evaluate import evaluate, make_eval_env, policy_env_config
-from scannav.policies import NAMES, available, shipped_policy_path
+from scannav.policies import NAMES, shipped_policy_path
 from scannav.ship import MAX_POLICY_BYTES
 
-
-REQUIRED = ("static", "dynamic")
-"""Shipped policies: their absence is a failure."""
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def _need(name: str) -> None:
-    if name not in REQUIRED and name not in available():
-        pytest.skip(f"no {name} policy shipped yet (issue 7 open)")
-
-
-def test_required_policies_are_known_names():
-    assert set(REQUIRED) <= set(NAMES) and set(FLIGHT_BARS) == set(NAMES)
+def test_every_shipped_policy_has_a_flight_bar():
+    assert set(FLIGHT_BARS) == set(NAMES)
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_shipped_policy_loads_in_both_formats(name):
-    _need(name)
     pt, onnx = shipped_policy_path(name, "pt"), shipped_policy_path(name, "onnx")
     assert pt.stat().st_size <= MAX_POLICY_BYTES and onnx.stat().st_size <= MAX_POLICY_BYTES
     pol, pol_onnx = load_policy(pt), load_policy(onnx)
@@ -58,7 +47,6 @@ episodes and a bar of 14 leave a margin of two episodes for last-bit differences
 def test_shipped_policy_flies_its_course(name):
     """Issue 7: a short evaluation from the course start really navigates, and no success includes a
     ground-truth collision."""
-    _need(name)
     episodes, bar = FLIGHT_BARS[name]
     pol = load_policy(shipped_policy_path(name))
     env = make_eval_env(name, policy_env_config(pol, None, None))

@@ -128,19 +128,19 @@ def ship_run(run_dir: str | Path, name: str, policies_dir: str | Path, logs_dir:
                 raise ValueError(f"{p.name} is {p.stat().st_size / 2**20:.1f} MB, over the 10 MB limit")
         logs_tmp = Path(tmp_l) / name
         logs_tmp.mkdir()
+        steps = int(data["counters"]["global_step"])
         for f in LOG_FILES:
             if (run_dir / f).is_file():
                 if f.endswith(".csv"):
                     # The run may have trained on after this checkpoint: keep only the history of these weights.
-                    _copy_csv_until(run_dir / f, logs_tmp / f, int(data["counters"]["global_step"]))
+                    _copy_csv_until(run_dir / f, logs_tmp / f, steps)
                 else:
                     shutil.copy2(run_dir / f, logs_tmp / f)
-        prog = [r for r in progress_rows(run_dir) if r["global_step"] <= data["counters"]["global_step"]]
+        prog = [r for r in progress_rows(run_dir) if r["global_step"] <= steps]
         _write_csv(logs_tmp / "progress.csv", prog, ("update", "global_step", "train_wall_s", "steps_per_s"))
         cfg = json.loads((run_dir / "config.json").read_text())
         env = cfg.get("env", {})
         wall = prog[-1]["train_wall_s"] if prog else None
-        steps = int(data["counters"]["global_step"])
         summary = {"name": name, "run": run_dir.name, "checkpoint": ckpt.name, "course": cfg.get("course"),
                    "obs_mode": env.get("obs_mode"), "start_mode": env.get("start", {}).get("mode"),
                    "num_envs": cfg.get("num_envs"), "global_step": steps,

@@ -158,10 +158,10 @@ class Trainer:
             config = TrainConfig.from_dict(data["train_config"], where=f"{path}: train_config")
         except ValueError as e:
             raise runs.CheckpointError(str(e)) from e
-        if total_env_steps is not None:
-            config = TrainConfig.from_dict({**config.to_dict(), "total_env_steps": int(total_env_steps)})
-        if torch_threads is not None:
-            config = TrainConfig.from_dict({**config.to_dict(), "torch_threads": int(torch_threads)})
+        overrides = {k: int(v) for k, v in (("total_env_steps", total_env_steps), ("torch_threads", torch_threads))
+                     if v is not None}
+        if overrides:
+            config = TrainConfig.from_dict({**config.to_dict(), **overrides})
         self = cls(envs, config, run_dir, run_config=data["run_config"], extra_state_fn=extra_state_fn,
                    load_extra_state_fn=load_extra_state_fn, _resuming=True)
         self._load_state(data, path)
