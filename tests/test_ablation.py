@@ -5,9 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from scannav.ablation import (AblationConfig, AblationRun, ablation_markdown, ablation_summary, band,
-                              normalized_auc, plot_ablation, read_ablation, run_ablation, steps_to_reach)
 from scannav.cli import main
+from scannav.reproduce.ablation.figure import band, plot_ablation
+from scannav.reproduce.ablation.runs import AblationConfig, run_ablation
+from scannav.reproduce.ablation.table import (AblationRun, ablation_markdown, ablation_summary, normalized_auc,
+                                              read_ablation, steps_to_reach)
 from scannav.eval.watch import COLUMNS, append_row, read_evals
 
 TINY = ["--course", "tiny", "--obs", "depth", "--seeds", "0", "--envs", "2", "--horizon", "16", "--steps", "64",

@@ -1,4 +1,4 @@
-"""`make demo` (scannav.demo) and `scannav ship` on a stand-in run: files, limits, all-or-nothing."""
+"""`make demo` (scannav.reproduce.demo) and `scannav ship` on a stand-in run: files, limits, all-or-nothing."""
 
 import json
 import shutil
@@ -12,9 +12,9 @@ from scannav import runs
 from scannav.agent.config import NetworkConfig, PPOConfig, TrainConfig
 from scannav.agent.inference import load_policy
 from scannav.configio import config_to_dict
-from scannav.demo import run_demo
+from scannav.reproduce.demo import run_demo
 from scannav.env.config import EnvConfig
-from scannav.ship import MAX_POLICY_BYTES, ship_run
+from scannav.reproduce.ship import MAX_POLICY_BYTES, ship_run
 
 
 @pytest.fixture(scope="module")

@@ -26,8 +26,8 @@ from scannav.env.scan_env import make_spaces
 from scannav.eval.episodes import EpisodeRecord
 from scannav.eval.evaluate import eval_env_config, summarize
 from scannav.eval.watch import COLUMNS as EVAL_COLUMNS
-from scannav.report import QUICK_EPISODES, REPORT_NAME, SECTIONS, ReportConfig, build_report
-from scannav.report_flights import DEFAULT_ROWS, RowResult, Table, table_markdown
+from scannav.reproduce.report.build import QUICK_EPISODES, REPORT_NAME, SECTIONS, ReportConfig, build_report
+from scannav.reproduce.report.flights import DEFAULT_ROWS, RowResult, Table, table_markdown
 
 NET = NetworkConfig(conv1_channels=4, conv2_channels=8, hidden_units=32)
 NOTES = "We train with CSS starts.\n\n- motivation 1.0 per metre (0.1 taught hovering)\n"
@@ -207,16 +207,18 @@ def test_allow_missing_builds_a_partial_report_that_says_so(inputs, tmp_path, ca
 
 
 def _failing_ablation(monkeypatch):
-    """A scannav.ablation whose plot fails, standing in for a bug there."""
-    mod = types.ModuleType("scannav.ablation")
-    mod.ablation_summary = lambda out_dir: {"CSS": {"runs": 1}}
-    mod.ablation_markdown = lambda summary: "| scheme | runs |\n|---|---|\n| CSS | 1 |\n"
+    """Ablation modules whose plot fails, standing in for a bug there."""
+    table = types.ModuleType("scannav.reproduce.ablation.table")
+    table.ablation_summary = lambda out_dir: {"CSS": {"runs": 1}}
+    table.ablation_markdown = lambda summary: "| scheme | runs |\n|---|---|\n| CSS | 1 |\n"
+    figure = types.ModuleType("scannav.reproduce.ablation.figure")
 
     def plot_ablation(out_dir, out_png):
         raise RuntimeError("ablation plot failed")
 
-    mod.plot_ablation = plot_ablation
-    monkeypatch.setitem(sys.modules, "scannav.ablation", mod)
+    figure.plot_ablation = plot_ablation
+    monkeypatch.setitem(sys.modules, "scannav.reproduce.ablation.table", table)
+    monkeypatch.setitem(sys.modules, "scannav.reproduce.ablation.figure", figure)
 
 
 def _config(inputs, out, logs):
@@ -225,7 +227,7 @@ def _config(inputs, out, logs):
 
 
 def test_failure_midway_keeps_previous_report(inputs, tmp_path, monkeypatch):
-    # build_report directly: the CLI's `ablate` registrar imports the real scannav.ablation, replaced here.
+    # build_report directly: the CLI's `ablate` registrar imports the real ablation modules, replaced here.
     # (The ablation section itself, with the real module, is tested below without flying anything.)
     _, logs, _ = inputs
     logs2 = tmp_path / "logs"
@@ -243,9 +245,8 @@ def test_failure_midway_keeps_previous_report(inputs, tmp_path, monkeypatch):
 
 
 def test_ablation_section_with_the_real_module(inputs, tmp_path):
-    """scannav.ablation (written alongside): runs without evaluations are "not run yet"; evaluated ones are drawn."""
-    pytest.importorskip("scannav.ablation")
-    from scannav.report import _section_ablation
+    """The real ablation modules: runs without evaluations are "not run yet"; evaluated ones are drawn."""
+    from scannav.reproduce.report.build import _section_ablation
 
     logs = tmp_path / "logs"
     (logs / "ablation" / "CSS-s0").mkdir(parents=True)

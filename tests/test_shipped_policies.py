@@ -12,7 +12,7 @@ import pytest
 from scannav.agent.inference import load_policy
 from scannav.eval.evaluate import evaluate, make_eval_env, policy_env_config
 from scannav.policies import NAMES, shipped_policy_path
-from scannav.ship import MAX_POLICY_BYTES
+from scannav.reproduce.ship import MAX_POLICY_BYTES
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

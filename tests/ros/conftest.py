@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from scannav.ros.cli import INSTALL_HINT, ros_available
+from scannav.ros import INSTALL_HINT, ros_available
 
 REPO = Path(__file__).resolve().parents[2]
 

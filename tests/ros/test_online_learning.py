@@ -33,8 +33,9 @@ from scannav.agent.trainer import Trainer
 from scannav.env.rewards import RewardConfig
 from scannav.perception.obstacles import Detection
 from scannav.ros.core import FLY, HOLD, Command, StepRecord
-from scannav.ros.cli import add_learn_args
-from scannav.ros.online import LearnerConfig, OnlineLearner, build_batch, learner_config_from_args, learner_from_path
+from scannav.ros.online.batch import build_batch
+from scannav.ros.online.config import LearnerConfig, add_learn_args, learner_config_from_args
+from scannav.ros.online.learner import OnlineLearner, learner_from_path
 from scannav.ros.policy import check_action
 from scannav.ros.safety import Pose
 from scannav.world.course_yaml import load_course

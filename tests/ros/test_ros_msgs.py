@@ -9,7 +9,7 @@ import os
 import numpy as np
 import pytest
 
-from scannav.ros.cli import INSTALL_HINT, ros_available
+from scannav.ros import INSTALL_HINT, ros_available
 
 if not ros_available():
     if os.environ.get("SCANNAV_REQUIRE_ROS") == "1":

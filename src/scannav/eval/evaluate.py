@@ -306,3 +306,58 @@ def policy_env_config(policy, obs_mode: str | None = None, max_steps: int | None
     if max_steps is not None:
         cfg = dataclasses.replace(cfg, max_steps=max_steps)
     return eval_env_config(cfg, obs_mode or spec.obs_mode)
+
+
+def run_course(policy) -> str | None:
+    """The course ``policy`` was trained on, from its run config (None if it does not say)."""
+    rc = policy.run_config or {}
+    c = rc.get("course", (rc.get("env") or {}).get("course") if isinstance(rc.get("env"), dict) else None)
+    return c if isinstance(c, str) else None
+
+
+def policy_fn_for(policy, stochastic: bool, seed: int) -> PolicyFn:
+    """``policy``'s (obs, info) -> action: the mean, or (``stochastic``) samples drawn with a Generator seeded ``seed``."""
+    return policy.policy_fn(deterministic=not stochastic,
+                            rng=np.random.default_rng(seed) if stochastic else None)
+
+
+# --------------------------------------------------------------------------- scannav eval
+
+def policy_envs(policy, courses: Sequence[str], config: EnvConfig) -> list[ScanNavEnv]:
+    """One eval env per distinct course, each checked against ``policy``'s observations; every env is built
+    before anything flies, so an unknown course or a misfit policy fails first."""
+    envs = []
+    for c in dict.fromkeys(courses):
+        env = make_eval_env(c, config)
+        policy.check_compatible(env.observation_space)
+        envs.append(env)
+    return envs
+
+
+def evaluate_to_folder(policy, envs: Sequence[ScanNavEnv], episodes: int, seed: int, out: str | Path, *,
+                       untrained=None, stochastic: bool = False, trajectories: int = 0) -> list[EvalResult]:
+    """What ``scannav eval`` writes: fly ``policy`` (and the ``untrained`` baseline, if given) ``episodes``
+    times on every env, with a progress bar; write results.md / results.json, the top-view and plane figures
+    of the first ``trajectories`` episodes per controller and env, and with a baseline the untrained-vs-trained
+    figures of episode 0, into ``out`` (staged: all or nothing)."""
+    from tqdm import tqdm
+
+    controllers = [(policy.name, policy)] + ([("untrained", untrained)] if untrained is not None else [])
+    keep = max(trajectories, 1 if len(controllers) > 1 else 0)
+    results = []
+    with staged_output(out) as tmp, tqdm(total=episodes * len(envs) * len(controllers), desc="eval",
+                                         unit="ep", dynamic_ncols=True) as bar:
+        for env in envs:
+            recs = {}
+            for name, pol in controllers:
+                bar.set_postfix_str(f"{env.course.name} / {name}")
+                res, recs[name] = evaluate(env, policy_fn_for(pol, stochastic, seed), episodes, seed, name,
+                                           keep_records=keep, progress=bar)
+                results.append(res)
+            if trajectories:
+                for name, _ in controllers:
+                    write_trajectory_figures(env.course, recs[name][:trajectories], tmp, name)
+            if len(controllers) > 1:
+                write_comparison_figures(env.course, recs["untrained"][0], recs[policy.name][0], tmp, policy.name)
+        write_results(results, tmp)
+    return results

@@ -163,3 +163,38 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4.0
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def play_to_folder(policy, env, seed: int, out: str | Path, stochastic: bool = False, fmt: str = "mp4",
+                   fps: float = 4.0, map3d_voxel_m: float | None = None) -> tuple[EpisodeRecord, list[str]]:
+    """What ``scannav play`` writes: fly one episode of ``env`` (``render_mode="rgb_array"``) with ``policy``
+    (its mean, or ``stochastic`` samples seeded ``seed``), showing a progress bar, and write
+    ``<course>_<policy>_seed<seed>.<fmt>`` and, with ``map3d_voxel_m``, the fused-depth 3-D map (PLY, HTML,
+    PNG) into ``out`` (staged: all or nothing).
+
+    Returns the episode record and the names of the files written."""
+    from tqdm import tqdm
+
+    from .evaluate import policy_fn_for, staged_output
+
+    stem = f"{env.course.name}_{policy.name}_seed{seed}"
+    fn = policy_fn_for(policy, stochastic, seed)
+    with staged_output(out) as tmp:
+        with tqdm(total=env.task.max_steps, desc=f"fly {env.course.name}", unit="step", dynamic_ncols=True) as bar:
+            def stepping(obs, info):
+                bar.update(1)
+                return fn(obs, info)
+
+            cap = fly_and_capture(env, stepping, seed=seed)
+        rec = cap.record
+        frames = episode_frames(cap, env.cfg.world.camera.max_range_m)
+        video = write_video(frames, tmp / f"{stem}.{fmt}", fps=fps, fmt=fmt)
+        written = [video.name]
+        if map3d_voxel_m is not None:
+            from .map3d import fuse_episode, write_map3d
+
+            cloud = fuse_episode(rec, env.cfg.world.camera, map3d_voxel_m)
+            written += [p.name for p in write_map3d(cloud, rec.path_world_m, tmp, f"{stem}_map3d",
+                                                    f"{env.course.name}: {policy.name} (fused depth, "
+                                                    f"{map3d_voxel_m:g} m voxels)")]
+    return rec, written

@@ -41,9 +41,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from scannav.config import CameraConfig
 
 from . import msgs
-from .cli import add_learn_args, learn_requested
 from .core import HOLD, Command, CoreConfig, PolicyCore
 from .image_codec import decode_depth_m, decode_rgb
+from .online.config import add_learn_args, learn_requested, learner_config_from_args
 from .safety import SafetyConfig
 from .topics import Topics, add_topic_args, topics_from_args
 
@@ -293,7 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--node-name", default="scannav_policy", help="ROS node name (default: scannav_policy)")
     add_topic_args(p, ("rgb", "depth", "camera_info", "odometry", "command_pose", "command_trajectory",
                        "obstacle_distance", "collision", "diagnostics"))
-    add_learn_args(p)  # --learn and its options (scannav.ros.online)
+    add_learn_args(p)  # --learn and its options (scannav.ros.online.config)
     return p
 
 
@@ -321,13 +321,13 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = config_from_args(args)
     hw = (cfg.core.camera.height_px, cfg.core.camera.width_px)
-    # --- --learn (scannav.ros.online, which needs torch): serve a sampling wrapper, train it in a background thread
+    # --- --learn (scannav.ros.online.learner, needs torch): serve a sampling wrapper, train it in a background thread
     learn_cfg = learner = None
     if learn_requested(args):
-        from .online import learner_config_from_args, learner_from_path
-
         learn_cfg = learner_config_from_args(args)
     if learn_cfg is not None:
+        from .online.learner import learner_from_path
+
         learner = learner_from_path(args.policy, args.learn_run_dir, learn_cfg, course=args.course, image_hw=hw,
                                     log=lambda level, msg: {"error": rospy.logerr, "warn": rospy.logwarn}.get(
                                         level, rospy.loginfo)(msg))

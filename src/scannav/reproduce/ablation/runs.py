@@ -27,7 +27,8 @@ Layout of ``out_dir``::
     <scheme>-s<seed>/episodes.csv   training episodes (scannav.runs.EpisodeLog)
     <scheme>-s<seed>/evals.csv      success from start (columns of scannav.eval.watch)
     <scheme>-s<seed>/done.json      written last: global_step, train_wall_s, steps_per_s
-    ablation.png, ablation.md, summary.json   (cli_ablate, from plot_ablation / ablation_summary)
+    ablation.png, ablation.md, summary.json   (scannav ablate: report.write_report, from figure.plot_ablation
+                                              and table.ablation_summary)
 
 A run folder with ``done.json`` is skipped, so the command continues after an
 interruption; a folder without it is deleted and that run redone from scratch
@@ -41,18 +42,17 @@ import json
 import re
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
-
-import numpy as np
+from typing import Any, Callable
 
 SCHEMES = ("D", "RSP", "CSS")
 """Start modes compared (values of :class:`scannav.env.starts.StartConfig` ``mode``)."""
 LABELS = {"D": "neither", "RSP": "RSP only", "CSS": "RSP+CSS"}
 """Label of each scheme in plots and tables."""
 DONE_JSON = "done.json"
-_RUN_RE = re.compile(r"^(D|RSP|CSS)-s(\d+)$")
+RUN_RE = re.compile(r"^(D|RSP|CSS)-s(\d+)$")
+"""Name of a run folder: scheme and seed (see :func:`run_name`)."""
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ class AblationConfig:
     """Episode step limit for training and evaluation (None: from the route length)."""
 
     def __post_init__(self) -> None:
-        from .env.config import OBS_MODES
+        from ...env.config import OBS_MODES
 
         if not isinstance(self.course, str) or not self.course:
             raise ValueError(f"AblationConfig.course must be a non-empty string, got {self.course!r}")
@@ -161,8 +161,8 @@ a field missing from an older run's config counts as its default (bf16 came late
 
 def _check_same_setup(cfg: AblationConfig, run_dir: Path) -> None:
     """ValueError if a finished run was made with another budget or evaluation: skipping it would mix setups."""
-    from .configio import config_to_dict
-    from .runs import read_run_config
+    from ...configio import config_to_dict
+    from ...runs import read_run_config
 
     old = read_run_config(run_dir).get("ablation", {})
     new = config_to_dict(cfg)
@@ -177,16 +177,16 @@ def _check_same_setup(cfg: AblationConfig, run_dir: Path) -> None:
 def train_one(cfg: AblationConfig, scheme: str, seed: int, run_dir: Path,
               log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train one run from scratch with evaluations from the start; returns what done.json holds."""
-    from .agent.config import PPOConfig, TrainConfig
-    from .agent.inference import LoadedPolicy, describe_observation_space, spec_from_space
-    from .agent.trainer import Trainer
-    from .cli_train import make_envs
-    from .configio import config_to_dict
-    from .env.config import EnvConfig
-    from .env.scan_env import ScanNavEnv
-    from .env.starts import StartConfig
-    from .eval.evaluate import eval_env_config
-    from .eval.watch import append_row
+    from ...agent.config import PPOConfig, TrainConfig
+    from ...agent.inference import LoadedPolicy, describe_observation_space, spec_from_space
+    from ...agent.trainer import Trainer
+    from ...configio import config_to_dict
+    from ...env.config import EnvConfig
+    from ...env.scan_env import ScanNavEnv
+    from ...env.starts import StartConfig
+    from ...eval.evaluate import eval_env_config
+    from ...eval.watch import append_row
+    from ..train import make_envs
 
     env_cfg = EnvConfig(obs_mode=cfg.obs_mode, max_steps=cfg.max_steps, start=StartConfig(mode=scheme))
     train_cfg = TrainConfig(seed=seed, total_env_steps=cfg.total_env_steps, torch_threads=cfg.torch_threads,
@@ -203,7 +203,7 @@ def train_one(cfg: AblationConfig, scheme: str, seed: int, run_dir: Path,
                           source=f"{run_dir.name} (in training)", name=run_dir.name)
 
     def evaluate_now() -> None:
-        from .eval.evaluate import evaluate
+        from ...eval.evaluate import evaluate
 
         trainer.model.eval()  # no dropout/batch-norm today; eval mode keeps it right if that changes
         try:
@@ -244,207 +244,3 @@ def train_one(cfg: AblationConfig, scheme: str, seed: int, run_dir: Path,
     tmp.replace(run_dir / DONE_JSON)  # atomic: a half-written done.json would skip an unfinished run
     log(f"{run_dir.name}: done, {trainer.global_step} steps in {wall:.0f} s ({done['steps_per_s']:.0f} steps/s)")
     return done
-
-
-# --------------------------------------------------------------------------- reading
-
-@dataclass
-class AblationRun:
-    """The evaluation series (and training returns) of one run folder."""
-
-    name: str
-    """Folder name, e.g. "CSS-s0"."""
-    scheme: str
-    """"D", "RSP" or "CSS"."""
-    seed: int
-    """The run's seed."""
-    finished: bool
-    """Whether done.json exists."""
-    global_step: np.ndarray
-    """(K,) env steps at each evaluation, increasing (0 first)."""
-    success: np.ndarray
-    """(K,) success rate from the course start at each evaluation."""
-    evals: list[dict[str, float]] = field(default_factory=list)
-    """The raw evals.csv rows (all columns of scannav.eval.watch.COLUMNS)."""
-    train_step: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    """(E,) env steps at which training episodes ended (from episodes.csv)."""
-    train_return: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    """(E,) returns of the training episodes (RSP/CSS starts: not comparable across schemes)."""
-
-
-def read_ablation(out_dir: str | Path) -> dict[str, list[AblationRun]]:
-    """Every run folder of ``out_dir`` with at least one evaluation, grouped by scheme (in SCHEMES order),
-    runs sorted by seed. ValueError if ``out_dir`` does not exist."""
-    from .eval.learning_curves import read_episodes_csv
-    from .eval.watch import read_evals
-
-    out = Path(out_dir)
-    if not out.is_dir():
-        raise ValueError(f"no such ablation folder: {out}")
-    found: dict[str, list[AblationRun]] = {}
-    for d in sorted(out.iterdir()):
-        m = _RUN_RE.match(d.name)
-        if not d.is_dir() or m is None:
-            continue
-        rows = sorted(read_evals(d), key=lambda r: r["global_step"])
-        if not rows:
-            continue
-        run = AblationRun(d.name, m.group(1), int(m.group(2)), (d / DONE_JSON).is_file(),
-                          np.array([r["global_step"] for r in rows]), np.array([r["success_rate"] for r in rows]),
-                          rows)
-        try:
-            curves = read_episodes_csv(d / "episodes.csv", d.name)
-            run.train_step, run.train_return = curves.global_step, curves.metrics["return"]
-        except ValueError:
-            pass  # no training episode has ended yet
-        found.setdefault(run.scheme, []).append(run)
-    return {s: sorted(found[s], key=lambda r: r.seed) for s in SCHEMES if s in found}
-
-
-# --------------------------------------------------------------------------- summary
-
-def normalized_auc(steps: np.ndarray, values: np.ndarray) -> float:
-    """Trapezoidal area under ``values`` over [steps[0], steps[-1]] divided by that span: the mean
-    success over training (1.0 = perfect from the first step). A single point gives its value."""
-    x, y = np.asarray(steps, dtype=np.float64), np.asarray(values, dtype=np.float64)
-    if len(x) == 0:
-        raise ValueError("normalized_auc: no points")
-    span = x[-1] - x[0]
-    if len(x) == 1 or span <= 0:
-        return float(y[-1])
-    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x)) / span)
-
-
-def steps_to_reach(steps: np.ndarray, values: np.ndarray, threshold: float = 0.9) -> int | None:
-    """The first evaluated step with ``values >= threshold`` (None if never)."""
-    hit = np.flatnonzero(np.asarray(values) >= threshold - 1e-12)
-    return int(steps[hit[0]]) if len(hit) else None
-
-
-def ablation_summary(out_dir: str | Path | Mapping[str, Sequence[AblationRun]],
-                     threshold: float = 0.9) -> dict[str, dict[str, Any]]:
-    """Per scheme: runs, seeds, finished runs, mean/min/max final success from start, mean area under the
-    success curve (:func:`normalized_auc`), per-seed steps to first reach >= ``threshold`` (None: never),
-    and the mean of those steps over the seeds that reached it. Accepts a folder or read_ablation's dict."""
-    data = read_ablation(out_dir) if isinstance(out_dir, (str, Path)) else out_dir
-    out: dict[str, dict[str, Any]] = {}
-    for scheme, rs in data.items():
-        if not rs:
-            continue
-        final = [float(r.success[-1]) for r in rs]
-        auc = [normalized_auc(r.global_step, r.success) for r in rs]
-        reach = [steps_to_reach(r.global_step, r.success, threshold) for r in rs]
-        got = [s for s in reach if s is not None]
-        out[scheme] = {
-            "label": LABELS[scheme], "runs": len(rs), "finished": sum(r.finished for r in rs),
-            "seeds": [r.seed for r in rs], "final_step": [int(r.global_step[-1]) for r in rs],
-            "final_success_mean": float(np.mean(final)), "final_success_min": float(np.min(final)),
-            "final_success_max": float(np.max(final)), "final_success_per_seed": final,
-            "auc_success_mean": float(np.mean(auc)), "auc_success_per_seed": auc,
-            "threshold": threshold, "steps_to_threshold_per_seed": reach,
-            "steps_to_threshold_mean": float(np.mean(got)) if got else None,
-            "reached_threshold": len(got),
-        }
-    return out
-
-
-def ablation_markdown(summary: Mapping[str, Mapping[str, Any]]) -> str:
-    """A markdown table of :func:`ablation_summary`, one row per scheme."""
-    if not summary:
-        return "No ablation runs with evaluations yet.\n"
-    thr = next(iter(summary.values()))["threshold"]
-    head = ["Start scheme", "Runs (finished)", "Final success from start, mean [min-max]",
-            "Mean success over training (AUC)", f"Steps to >= {100 * thr:.0f}% per seed",
-            f"Mean steps to >= {100 * thr:.0f}% (seeds that got there)"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for s in summary.values():
-        reach = ", ".join("never" if v is None else f"{v:,}" for v in s["steps_to_threshold_per_seed"])
-        mean = "-" if s["steps_to_threshold_mean"] is None else \
-            f"{s['steps_to_threshold_mean']:,.0f} ({s['reached_threshold']}/{s['runs']})"
-        lines.append("| " + " | ".join([
-            s["label"], f"{s['runs']} ({s['finished']})",
-            f"{100 * s['final_success_mean']:.0f}% [{100 * s['final_success_min']:.0f}-"
-            f"{100 * s['final_success_max']:.0f}%]",
-            f"{100 * s['auc_success_mean']:.0f}%", reach, mean]) + " |")
-    return "\n".join(lines) + "\n"
-
-
-# --------------------------------------------------------------------------- plot
-
-def band(xs: Sequence[np.ndarray], ys: Sequence[np.ndarray], n_grid: int | None = None
-         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """(grid, mean, min, max) of the series interpolated onto the step range all of them cover;
-    the grid is the union of their x values there (or ``n_grid`` even points). None if there is no range."""
-    have = [(np.asarray(x, float), np.asarray(y, float)) for x, y in zip(xs, ys) if len(x)]
-    if not have:
-        return None
-    lo, hi = max(x[0] for x, _ in have), min(x[-1] for x, _ in have)
-    if hi < lo:
-        return None
-    if n_grid is not None and hi > lo:
-        grid = np.linspace(lo, hi, n_grid)
-    else:
-        grid = np.unique(np.concatenate([x[(x >= lo) & (x <= hi)] for x, _ in have]))
-    stack = np.stack([np.interp(grid, x, y) for x, y in have])
-    return grid, stack.mean(axis=0), stack.min(axis=0), stack.max(axis=0)
-
-
-def plot_ablation(out_dir: str | Path, out_png: str | Path | None = None) -> Path:
-    """Success from the start vs env steps (mean over seeds, min-max band) and the training return
-    (rolling mean per run, then the same band) per scheme; written atomically (default out_dir/ablation.png)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .eval.learning_curves import default_window, rolling_mean
-    from .eval.trajectory_plots import save_figure
-
-    data = read_ablation(out_dir)
-    if not data:
-        raise ValueError(f"{out_dir}: no ablation run has an evaluation yet")
-    out_png = Path(out_png) if out_png is not None else Path(out_dir) / "ablation.png"
-    fig, (ax_s, ax_r) = plt.subplots(1, 2, figsize=(12, 4.2))
-    colors = {"D": "tab:gray", "RSP": "tab:blue", "CSS": "tab:red"}
-    for scheme, rs in data.items():
-        c, label = colors[scheme], f"{LABELS[scheme]} ({len(rs)} seed{'s' if len(rs) != 1 else ''})"
-        for r in rs:
-            ax_s.plot(r.global_step, r.success, color=c, alpha=0.25, lw=0.8)
-        b = band([r.global_step for r in rs], [r.success for r in rs])
-        if b is not None:
-            x, m, lo, hi = b
-            ax_s.fill_between(x, lo, hi, color=c, alpha=0.15, lw=0)
-            ax_s.plot(x, m, color=c, lw=2.0, marker="o", ms=3, label=label)
-        tr = [r for r in rs if len(r.train_step) >= 2]
-        if tr:
-            w = default_window(min(len(r.train_step) for r in tr))
-            b = band([r.train_step for r in tr], [rolling_mean(r.train_return, w) for r in tr], n_grid=200)
-            if b is not None:
-                x, m, lo, hi = b
-                ax_r.fill_between(x, lo, hi, color=c, alpha=0.15, lw=0)
-                ax_r.plot(x, m, color=c, lw=2.0, label=label)
-    ax_s.set_ylim(-0.05, 1.05)
-    ax_s.set_title("success from the course start (mean over seeds, min-max band)", fontsize=10)
-    ax_r.set_title("training episode return (own starts: not comparable across schemes)", fontsize=10)
-    for ax in (ax_s, ax_r):
-        ax.set_xlabel("env steps")
-        ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8)
-        else:
-            ax.text(0.5, 0.5, "no training episodes logged yet", ha="center", va="center", transform=ax.transAxes)
-    fig.tight_layout()
-    return save_figure(fig, out_png)
-
-
-def write_report(out_dir: str | Path) -> list[Path]:
-    """ablation.png, ablation.md and summary.json in ``out_dir`` from the runs there."""
-    out = Path(out_dir)
-    summary = ablation_summary(out)
-    png = plot_ablation(out, out / "ablation.png")
-    md = out / "ablation.md"
-    md.write_text(ablation_markdown(summary))
-    js = out / "summary.json"
-    js.write_text(json.dumps(summary, indent=2) + "\n")
-    return [png, md, js]
-

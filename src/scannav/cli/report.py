@@ -2,7 +2,7 @@
 
 Flies the shipped policies for the Table 1 equivalent, draws the learning
 curves, trajectories and 3-D map from them and the saved logs, and writes
-everything at once at the end (see :mod:`scannav.report`). ``--quick`` is the
+everything at once at the end (see :mod:`scannav.reproduce.report`). ``--quick`` is the
 smoke version for tests and CI: 3 episodes per row and reduced figures, but
 every section.
 """
@@ -14,8 +14,8 @@ from pathlib import Path
 
 
 def cmd_report(args) -> int:
-    from .threads import single_env_threads
-    from .report import QUICK_EPISODES, ReportConfig, build_report
+    from ..reproduce.report.build import QUICK_EPISODES, ReportConfig, build_report
+    from ..threads import single_env_threads
 
     episodes = args.episodes if args.episodes is not None else (QUICK_EPISODES if args.quick else 100)
     if episodes < 1:

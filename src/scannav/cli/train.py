@@ -9,17 +9,14 @@ and exits cleanly.
 
 from __future__ import annotations
 
-import signal
-import time
+import argparse
 from pathlib import Path
-
-from .configio import config_from_dict, config_to_dict
 
 
 def register(sub) -> None:
     """Add the ``train`` sub-command to the CLI."""
     t = sub.add_parser("train", help="train SCAN with PPO (paper §3)", description=__doc__,
-                       formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("--course", default="static",
                    help="course to train on: static, dynamic, unknown, tiny, corridor or a YAML path (default: static)")
     t.add_argument("--obs", default="rgbd", choices=["depth", "rgb", "rgbd"], help="observation mode (default: rgbd)")
@@ -57,7 +54,7 @@ def register(sub) -> None:
 
 def build_train_config(args):
     """TrainConfig from the CLI arguments."""
-    from .agent.config import PPOConfig, TrainConfig
+    from ..agent.config import PPOConfig, TrainConfig
 
     ppo = PPOConfig(rollout_mode=args.rollout, horizon_steps=args.horizon, update_epochs=args.epochs,
                     num_minibatches=args.minibatches, learning_rate=args.lr, gamma=args.gamma,
@@ -68,83 +65,17 @@ def build_train_config(args):
                        checkpoint_every_updates=args.checkpoint_every, ppo=ppo)
 
 
-def make_envs(course: str, env_cfg, num_envs: int):
-    """The native vector env, and the hooks that put its full state into checkpoints."""
-    from .env.vector_env import ScanNavVectorEnv
-
-    venv = ScanNavVectorEnv(course, num_envs=num_envs, config=env_cfg)
-
-    def load(extra: dict) -> bool:
-        if "env_state" not in extra:
-            return False
-        venv.load_state_dict(extra["env_state"])
-        return True
-
-    return venv, (lambda: {"env_state": venv.state_dict()}), load
-
-
 def cmd_train(args) -> int:
-    from .agent.trainer import Trainer
-    from .env.config import EnvConfig
-    from .env.starts import StartConfig
-    from . import runs
+    from ..env.config import EnvConfig
+    from ..env.starts import StartConfig
+    from ..reproduce.train import check_new_run, new_trainer, resume_trainer, train_loop
 
     name = args.name or f"{Path(args.course).stem}-{args.obs}-s{args.seed}"
     run_dir = Path(args.runs_dir) / name
     if args.resume:
-        if not runs.list_checkpoints(run_dir):
-            raise ValueError(f"--resume: no checkpoint in {run_dir}")
-        cfg = runs.read_run_config(run_dir)
-        env_cfg = config_from_dict(EnvConfig, cfg["env"], where=f"{run_dir}/config.json: env")
-        venv, save_fn, load_fn = make_envs(cfg["course"], env_cfg, int(cfg["num_envs"]))
-        trainer = Trainer.resume(venv, run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
-                                 extra_state_fn=save_fn, load_extra_state_fn=load_fn)
+        trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads)
     else:
-        if runs.list_checkpoints(run_dir):
-            raise ValueError(f"run {run_dir} already exists; pass --resume to continue it or choose another --name")
+        check_new_run(run_dir)
         env_cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start))
-        train_cfg = build_train_config(args)
-        venv, save_fn, load_fn = make_envs(args.course, env_cfg, args.envs)
-        trainer = Trainer(venv, train_cfg, run_dir,
-                          run_config={"course": args.course, "num_envs": args.envs, "env": config_to_dict(env_cfg)},
-                          extra_state_fn=save_fn, load_extra_state_fn=load_fn)
-    return _train_loop(trainer, run_dir, no_progress=args.no_progress)
-
-
-_SHOWN = ("charts/steps_per_s", "episode/return", "episode/success")
-"""Metrics shown on the progress bar (names as the trainer logs them)."""
-
-
-def _train_loop(trainer, run_dir: Path, no_progress: bool) -> int:
-    from tqdm import tqdm
-
-    stop = {"flag": False}
-
-    def on_signal(signum, frame):
-        stop["flag"] = True  # finish the current update, then checkpoint and exit
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    total = trainer.config.total_env_steps
-    bar = tqdm(total=total, initial=trainer.global_step, unit="step", disable=no_progress, dynamic_ncols=True)
-    t0, last = time.perf_counter(), trainer.global_step
-    metrics: dict = {}
-    try:
-        while trainer.global_step < total and not stop["flag"]:
-            if not trainer.train(num_updates=1, callback=metrics.update, final_checkpoint=False):
-                break
-            bar.update(trainer.global_step - last)
-            last = trainer.global_step
-            post = {k.split("/")[-1]: f"{v:.3g}" for k, v in metrics.items() if k in _SHOWN}
-            bar.set_postfix(post, refresh=False)
-            if no_progress and trainer.update % 10 == 0:
-                print(f"update {trainer.update} step {trainer.global_step}/{total} {post}", flush=True)
-    finally:
-        bar.close()
-        for s, h in old.items():
-            signal.signal(s, h)
-        ck = trainer.save_checkpoint()
-        trainer.close()
-    wall = time.perf_counter() - t0
-    why = "interrupted" if stop["flag"] else "finished"
-    print(f"{why}: {trainer.global_step} steps, {wall:.0f} s; checkpoint {ck}; run folder {run_dir.resolve()}")
-    return 0
+        trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args))
+    return train_loop(trainer, run_dir, no_progress=args.no_progress)

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .eval.episodes import EpisodeRecord, fly_episode, oracle_policy
-from .eval.evaluate import make_eval_env, staged_output
-from .eval.trajectory_plots import plot_planes, plot_top_view
-from .policies import POLICY_DIR
+from ..eval.episodes import EpisodeRecord, fly_episode, oracle_policy
+from ..eval.evaluate import make_eval_env, staged_output
+from ..eval.trajectory_plots import plot_planes, plot_top_view
+from ..policies import POLICY_DIR
 
 DEMO_COURSES = ("static", "dynamic")
 
@@ -32,13 +32,13 @@ def _controller(course: str, policy_dir: Path):
     ckpt = policy_dir / f"{course}.pt"
     if not ckpt.is_file():
         return None, "scripted route follower (no trained policy shipped)"
-    from .agent.inference import load_policy
+    from ..agent.inference import load_policy
 
     return load_policy(ckpt), f"SCAN {ckpt.name}"
 
 
 def _env_for(course: str, policy, render_mode: str | None = None):
-    from .eval.evaluate import policy_env_config
+    from ..eval.evaluate import policy_env_config
 
     cfg = policy_env_config(policy, "rgbd", None) if policy is not None else None
     return make_eval_env(course, cfg, obs_mode="rgbd", render_mode=render_mode)
@@ -70,11 +70,11 @@ def run_demo(out_dir: str = "out/demo", episodes: int = 10, seed: int = 0, cours
     """Fly each course ``episodes`` times from the start; write the table, figures and videos to ``out_dir``."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    from .threads import single_env_threads
+    from ..threads import single_env_threads
 
     single_env_threads()  # one env at a time: more threads only fight over the cores (scannav.threads)
-    from .agent.inference import random_init_policy
-    from .eval.video import episode_frames, fly_and_capture, write_video
+    from ..agent.inference import random_init_policy
+    from ..eval.video import episode_frames, fly_and_capture, write_video
 
     policy_dir = Path(policy_dir) if policy_dir is not None else POLICY_DIR
     out = Path(out_dir)

@@ -1,35 +1,20 @@
-"""Learning after deployment: PPO on the steps the policy node flies (``scannav ros node --learn``).
+"""The online PPO learner of ``scannav ros node --learn`` (overview: :mod:`scannav.ros.online`).
 
-Paper §3 and §6: because the collision signal comes from the onboard
-detector, not from the simulator, SCAN "is capable of further learning after
-deployment". This module is that learner. It needs no ROS: it hooks into
-:attr:`scannav.ros.core.PolicyCore.listeners` (flown steps) and, through the
-node, sees holds (:meth:`OnlineLearner.on_command`).
+It needs no ROS: it hooks into :attr:`scannav.ros.core.PolicyCore.listeners`
+(flown steps) and, through the node, sees holds (:meth:`OnlineLearner.on_command`).
 
-* **Acting.** The node serves :class:`SamplingPolicy`, a wrapper around the
-  torch policy network that samples ``mean + std * noise`` (noise from a seeded
-  numpy Generator) and remembers the raw sample, its log-prob and the weights'
-  version for the step, so the policy protocol (``act(obs) -> (3,)``) is
-  unchanged. The record handed to the listener is paired with its sample by
-  the identity of the observation dict (the core passes the same dict to both).
-* **Rewards, onboard only** (the named terms of :mod:`scannav.env.rewards`).
-  The reward of the action taken at step t is known at step t+1:
-  ``collision`` from the onboard detection of frame t+1; ``motivation`` from
-  odometry: progress along the course route when a course is given, else the
-  displacement along the episode's initial heading (horizontal unit vector of
-  the yaw at the episode's first step); ``area`` and ``goal`` (on entering the
-  goal box) only with a course. An onboard collision (or the goal) ends the episode (``terminated``);
-  the next flown step starts a new one. A hold because of a collision
-  (``--hold-on-collision``) ends it the same way; any other hold, a dropped
-  event or a step gap longer than ``max_step_gap_s`` drops the step whose
-  outcome was not seen, and GAE bootstraps across the cut (truncation).
+* **Episodes.** An onboard collision (or the goal) ends the episode
+  (``terminated``); the next flown step starts a new one. A hold because of a
+  collision (``--hold-on-collision``) ends it the same way; any other hold, a
+  dropped event or a step gap longer than ``max_step_gap_s`` drops the step
+  whose outcome was not seen, and GAE bootstraps across the cut (truncation).
 * **Never blocking the control loop.** The listener only copies the
   observation into a bounded queue. A background thread (niced, with
   ``torch_threads`` intra-op threads so a core stays free) turns events into
   transitions, and every ``horizon_steps`` transitions computes values and GAE
-  (:func:`scannav.agent.gae.compute_gae`), runs :func:`scannav.agent.ppo.ppo_update`
+  (:func:`scannav.ros.online.batch.build_batch`), runs :func:`scannav.agent.ppo.ppo_update`
   and swaps a deep copy of the new policy network into the acting wrapper
-  under a lock (a reference swap: the tick thread never waits for an update).
+  (:class:`scannav.ros.online.acting.SamplingPolicy`).
 * **On-policy.** Steps flown while an update runs used the previous weights;
   they keep the episode bookkeeping going but are not learned from (PPO's
   ratio and KL need the acting policy, and ``PPOBatch`` holds one log-std).
@@ -58,236 +43,23 @@ import torch
 
 from scannav import runs
 from scannav.agent.config import TrainConfig
-from scannav.agent.gae import compute_gae
-from scannav.agent.networks import ActorCritic, PolicyNet, gaussian_log_prob
+from scannav.agent.networks import ActorCritic
 from scannav.agent.normalize import RewardScaler
-from scannav.agent.ppo import PPOBatch, UpdateStats, ppo_update
+from scannav.agent.ppo import UpdateStats, ppo_update
 from scannav.env import rewards as R
-from scannav.world.route import Route
 
-from .cli import LEARN_DEFAULTS, LEARN_OPTIONS
-from .core import HOLD, Command, StepRecord
-from .safety import Pose
+from ..core import HOLD, Command, StepRecord
+from ..safety import Pose
+from .acting import Sample, SamplingPolicy
+from .batch import Transition, build_batch
+from .config import LearnerConfig
+from .rewards import OnboardReward
 
 COLLISION_HOLD_PREFIX = "onboard collision"
 """Start of :class:`~scannav.ros.core.PolicyCore`'s hold reason under ``hold_on_collision``."""
 UPDATE_COLUMNS = ("update", "t_start_s", "t_end_s", "duration_s", "batch_steps", "steps_during_update",
                   "episodes", "mean_reward", "policy_loss", "value_loss", "kl", "kl_beta", "entropy")
 """Columns of ``online.csv`` (times on the monotonic clock, seconds)."""
-
-
-@dataclass(frozen=True)
-class LearnerConfig:
-    """Online PPO settings; None fields take the checkpoint's training value."""
-
-    horizon_steps: int = LEARN_DEFAULTS["horizon_steps"]
-    """Transitions per update (at 2 Hz, 64 s of flight)."""
-    update_epochs: int | None = None
-    """PPO epochs per update (None: the checkpoint's ``ppo.update_epochs``)."""
-    num_minibatches: int | None = None
-    """Minibatches per epoch (None: the checkpoint's)."""
-    learning_rate: float | None = None
-    """Adam learning rate (None: the checkpoint's)."""
-    checkpoint_every_updates: int = LEARN_DEFAULTS["checkpoint_every_updates"]
-    """Write a checkpoint every K updates (0: only on close)."""
-    keep_checkpoints: int = 3
-    """Keep the newest this many checkpoints in the run folder (0: all)."""
-    seed: int = LEARN_DEFAULTS["seed"]
-    """Seeds the action noise and the minibatch shuffles (two independent streams)."""
-    torch_threads: int = LEARN_DEFAULTS["torch_threads"]
-    """``torch.set_num_threads`` for the process: 1 leaves the other core to the control loop."""
-    nice: int = 10
-    """Niceness added to the learner thread (Linux), so the tick thread wins the CPU."""
-    queue_size: int = 0
-    """Bound of the event queue (0: 4 x horizon_steps); a full queue drops the event (a cut)."""
-    max_step_gap_s: float | None = None
-    """Longer gaps between flown steps cut the episode (None: 2.5 command periods of the core attached)."""
-
-    def __post_init__(self) -> None:
-        for name in ("horizon_steps", "torch_threads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"LearnerConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("update_epochs", "num_minibatches"):
-            if getattr(self, name) is not None and getattr(self, name) < 1:
-                raise ValueError(f"LearnerConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("checkpoint_every_updates", "keep_checkpoints", "queue_size", "nice"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"LearnerConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if self.learning_rate is not None and not self.learning_rate > 0:
-            raise ValueError(f"LearnerConfig.learning_rate must be > 0, got {self.learning_rate}")
-        if self.max_step_gap_s is not None and not self.max_step_gap_s > 0:
-            raise ValueError(f"LearnerConfig.max_step_gap_s must be > 0, got {self.max_step_gap_s}")
-
-
-# ----------------------------------------------------------------------------------------- acting
-@dataclass(frozen=True)
-class Sample:
-    """One stochastic action as the acting policy drew it."""
-
-    obs: dict
-    """The observation dict it was computed from (pairs the sample with its StepRecord by identity)."""
-    action_raw: np.ndarray
-    """(A,) float32 unclipped ``mean + std * noise`` (what PPO's ratio uses)."""
-    logprob: float
-    """log π(action_raw | obs) of the acting weights."""
-    mean: np.ndarray
-    """(A,) float32 action mean."""
-    log_std: np.ndarray
-    """(A,) float32 log-std."""
-    version: int
-    """Number of updates behind the acting weights."""
-
-
-class SamplingPolicy:
-    """The policy the node serves while learning: Gaussian samples, weights swapped atomically by the learner."""
-
-    def __init__(self, net: PolicyNet, obs_keys: tuple[str, ...], image_hw: tuple[int, int] | None,
-                 rng: np.random.Generator) -> None:
-        self.obs_keys = tuple(obs_keys)
-        if image_hw is not None:
-            self.image_hw = (int(image_hw[0]), int(image_hw[1]))
-        self._rng = rng  # used only on the acting (tick) thread
-        self._lock = threading.Lock()
-        self._net, self._version = net, 0
-        self._last: Sample | None = None
-
-    @property
-    def version(self) -> int:
-        """Updates behind the weights now acting."""
-        with self._lock:
-            return self._version
-
-    @property
-    def net(self) -> PolicyNet:
-        """The policy network acting now (read-only for callers)."""
-        with self._lock:
-            return self._net
-
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Sample an action (3,) in [-1, 1] for one observation and remember the raw sample."""
-        with self._lock:  # held for the reference only, never during a forward pass
-            net, version = self._net, self._version
-        x = {k: torch.from_numpy(np.ascontiguousarray(obs[k])[None]) for k in self.obs_keys}
-        with torch.no_grad():
-            mean = net(x)[0]
-            log_std = net.log_std.detach()
-            noise = torch.from_numpy(self._rng.standard_normal(mean.shape[0]).astype(np.float32))
-            raw = mean + torch.exp(log_std) * noise
-            logp = float(gaussian_log_prob(raw[None], mean[None], log_std[None])[0])
-        self._last = Sample(obs, raw.numpy().copy(), logp, mean.numpy().copy(), log_std.numpy().copy(), version)
-        return np.clip(raw.numpy().astype(np.float64), -1.0, 1.0)  # the env clips the same way
-
-    def take(self, obs: dict) -> Sample | None:
-        """The sample drawn for ``obs`` (the same dict object), or None if the last act was for another."""
-        s = self._last
-        return s if s is not None and s.obs is obs else None
-
-    def swap(self, net: PolicyNet) -> int:
-        """Make ``net`` (which no one else mutates) the acting network; returns the new version."""
-        with self._lock:
-            self._net, self._version = net, self._version + 1
-            return self._version
-
-
-# ------------------------------------------------------------------------------------ onboard rewards
-class OnboardReward:
-    """The reward terms computable from odometry + onboard detection (+ the course, if known)."""
-
-    def __init__(self, cfg: R.RewardConfig, course=None) -> None:
-        self.cfg, self.course = cfg, course
-        self.route = Route(course.route_m) if course is not None else None
-        self.origin_m = np.zeros(3)
-        self.heading = np.array([1.0, 0.0, 0.0])
-        self.best_area = -1
-
-    def area_index(self, pos_world_m: np.ndarray) -> int:
-        """Index of the first course area containing the position, -1 if none (or no course)."""
-        if self.course is None:
-            return -1
-        return next((i for i, a in enumerate(self.course.areas) if a.region.contains(pos_world_m)), -1)
-
-    def progress_m(self, pos_world_m: np.ndarray) -> float:
-        """Motivation potential on the course route (see :mod:`scannav.env.rewards`), or displacement
-        along the episode's initial heading without a course, metres."""
-        if self.route is not None:
-            s, d = self.route.project_with_distance(pos_world_m)
-            return float(R.motivation_potential(s, d, self.cfg))
-        return float(np.dot(np.asarray(pos_world_m) - self.origin_m, self.heading))
-
-    def start_episode(self, pose: Pose) -> None:
-        """A new episode begins at ``pose``: its heading and start area are the reference."""
-        self.origin_m = np.array(pose.pos_world_m, dtype=np.float64)
-        self.heading = np.array([math.cos(pose.yaw_rad), math.sin(pose.yaw_rad), 0.0])
-        self.best_area = self.area_index(pose.pos_world_m)
-
-    def step(self, pos_prev_m: np.ndarray, pos_now_m: np.ndarray,
-             collision: bool) -> tuple[dict[str, float], bool, bool]:
-        """Terms of a move from ``pos_prev_m`` to ``pos_now_m``; returns (terms, terminated, goal)."""
-        terms = {t: 0.0 for t in R.TERMS}
-        terms["collision"] = R.collision_reward(bool(collision), self.cfg)
-        terms["motivation"] = R.motivation_reward(self.progress_m(pos_prev_m), self.progress_m(pos_now_m), self.cfg)
-        goal = False
-        if self.course is not None:
-            terms["area"], self.best_area = R.area_reward(self.area_index(pos_now_m), self.best_area, self.cfg)
-            # Entering the goal pays, staying does not: onboard, nobody resets the drone out of the goal box.
-            region = self.course.goal.region
-            goal = region.contains(pos_now_m) and not region.contains(pos_prev_m) and not collision
-            terms["goal"] = R.goal_reward(goal, self.cfg)
-        return terms, bool(collision) or goal, goal
-
-
-# --------------------------------------------------------------------------------------- transitions
-@dataclass
-class Transition:
-    """One learnable step; its value V(obs) is computed by the learner thread when the batch is built."""
-
-    obs: dict[str, np.ndarray]
-    action_raw: np.ndarray
-    logprob: float
-    mean: np.ndarray
-    log_std: np.ndarray
-    reward: float
-    """Reward used for learning (scaled if the run normalises rewards)."""
-    terms: dict[str, float]
-    """Raw reward terms."""
-    terminated: bool
-    next_obs: dict[str, np.ndarray] | None
-    """Observation after the step (the next transition's ``obs`` object when contiguous); None after a hold."""
-
-
-def build_batch(trs: list[Transition], model: ActorCritic, gamma: float, lam: float
-                ) -> tuple[PPOBatch, np.ndarray, np.ndarray]:
-    """PPOBatch of ``trs`` (one drone, time order) with GAE; also returns values and next_values (T,).
-
-    A step is contiguous with the next when its ``next_obs`` *is* the next
-    step's ``obs``; any other non-terminal step is a cut (truncation), bootstrapped
-    with V(next_obs). The last step is bootstrapped the same way (the horizon end).
-    """
-    T, keys = len(trs), model.obs_keys
-    obs = {k: torch.from_numpy(np.stack([tr.obs[k] for tr in trs])) for k in keys}
-    term = np.array([tr.terminated for tr in trs])
-    contiguous = np.array([i + 1 < T and trs[i].next_obs is trs[i + 1].obs for i in range(T)])
-    trunc = ~term & ~contiguous
-    cut = np.flatnonzero(trunc)
-    if any(trs[i].next_obs is None for i in cut):
-        raise ValueError("build_batch: a non-terminal transition has no next_obs to bootstrap from")
-    with torch.no_grad():
-        values = model.value(obs).numpy().astype(np.float64)
-        next_values = np.zeros(T)
-        next_values[:-1] = values[1:]
-        if cut.size:
-            nxt = {k: torch.from_numpy(np.stack([trs[i].next_obs[k] for i in cut])) for k in keys}
-            next_values[cut] = model.value(nxt).numpy()
-    rewards = np.array([tr.reward for tr in trs])
-    adv, ret = compute_gae(rewards[:, None], values[:, None], next_values[:, None], term[:, None],
-                           trunc[:, None], gamma, lam)
-    batch = PPOBatch(obs=obs, actions=torch.from_numpy(np.stack([tr.action_raw for tr in trs])),
-                     logprobs=torch.tensor([tr.logprob for tr in trs], dtype=torch.float32),
-                     means=torch.from_numpy(np.stack([tr.mean for tr in trs])),
-                     log_std=torch.from_numpy(trs[0].log_std.copy()),
-                     advantages=torch.from_numpy(adv[:, 0]), returns=torch.from_numpy(ret[:, 0]),
-                     values=torch.from_numpy(values.astype(np.float32)))
-    return batch, values, next_values
 
 
 @dataclass(frozen=True)
@@ -613,7 +385,7 @@ def learner_from_path(policy_path: str | Path, run_dir: str | Path | None = None
     from scannav.agent.inference import load_policy, resolve_checkpoint
     from scannav.configio import config_from_dict
 
-    from .policy import smoke_test
+    from ..policy import smoke_test
 
     p = Path(policy_path)
     if p.suffix.lower() == ".onnx":
@@ -647,24 +419,3 @@ def learner_from_path(policy_path: str | Path, run_dir: str | Path | None = None
                             run_config=run_config, log=log)
     smoke_test(learner.policy, image_hw, str(p))
     return learner
-
-
-# ------------------------------------------------------------------------------------- command line
-def learner_config_from_args(args) -> LearnerConfig | None:
-    """The :class:`LearnerConfig` of ``--learn`` (None without it; options from :func:`scannav.ros.cli.add_learn_args`).
-
-    ValueError for a learn option without ``--learn``, or ``--learn`` with ``--no-detect``.
-    """
-    given = [o for o in LEARN_OPTIONS if getattr(args, o, None) is not None]
-    if not args.learn:
-        if given:
-            raise ValueError(f"--{given[0].replace('_', '-')} needs --learn")
-        return None
-    if args.no_detect:
-        raise ValueError("--learn needs the onboard detector (the collision reward comes from it); drop --no-detect")
-    d = LearnerConfig()
-    pick = lambda name, default: default if getattr(args, name) is None else getattr(args, name)  # noqa: E731
-    return LearnerConfig(horizon_steps=pick("learn_horizon", d.horizon_steps), update_epochs=args.learn_epochs,
-                         num_minibatches=args.learn_minibatches, learning_rate=args.learn_lr,
-                         checkpoint_every_updates=pick("checkpoint_every", d.checkpoint_every_updates),
-                         seed=pick("learn_seed", d.seed), torch_threads=pick("learn_threads", d.torch_threads))

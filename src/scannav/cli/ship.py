@@ -1,4 +1,4 @@
-"""``scannav ship RUN --as NAME``: put a trained run's policy into the package (see :mod:`scannav.ship`)."""
+"""``scannav ship RUN --as NAME``: put a trained run's policy into the package (see :mod:`scannav.reproduce.ship`)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from pathlib import Path
 
 
 def cmd_ship(args) -> int:
-    from .cli_eval import resolve_run_path
-    from .policies import POLICY_DIR
-    from .ship import ship_run
+    from ..policies import POLICY_DIR
+    from ..reproduce.ship import ship_run
+    from ._common import resolve_run_path
 
     run_dir = resolve_run_path(args.run, args.runs_dir)
     res = ship_run(run_dir, args.name, args.policies_dir or POLICY_DIR, args.logs_dir,

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from .eval.episodes import EpisodeRecord
-from .eval.evaluate import EvalResult
+from ...eval.episodes import EpisodeRecord
+from ...eval.evaluate import EvalResult
 
 UNTRAINED_LABEL = "untrained (random init)"
 
@@ -89,13 +89,6 @@ class Table:
     """Episodes per row (seeds 0..episodes-1)."""
 
 
-def run_course(policy) -> str | None:
-    """The course a policy was trained on, from its run config."""
-    from .cli_eval import _run_course
-
-    return _run_course(policy)
-
-
 def fly_table(policies: dict, rows: Sequence[TableRow], episodes: int, max_steps: int | None = None,
               untrained_seed: int = 0, progress=None) -> Table:
     """Fly every row and one untrained baseline per course.
@@ -104,9 +97,8 @@ def fly_table(policies: dict, rows: Sequence[TableRow], episodes: int, max_steps
     course is a fresh random init (seed ``untrained_seed``) of the first row's network, flown in that
     row's env, so it differs from the trained row only by the weights.
     """
-    from .agent.inference import random_init_policy
-    from .eval.evaluate import policy_env_config
-    from .eval.evaluate import evaluate, make_eval_env
+    from ...agent.inference import random_init_policy
+    from ...eval.evaluate import evaluate, make_eval_env, policy_env_config, run_course
 
     envs = {}
     for row in rows:  # build every env first: an unknown course or a misfit policy fails before any flight
@@ -214,7 +206,7 @@ def write_trajectories(table: Table, courses: Sequence[str], fig_dir: Path) -> l
     Uses the first trained row of the course; both controllers are shown on the same seed (the trained
     policy's first success, else seed 0). Returns (course, caption, [png, ...]) per course.
     """
-    from .eval.evaluate import write_comparison_figures
+    from ...eval.evaluate import write_comparison_figures
 
     out = []
     for course in courses:
@@ -238,10 +230,10 @@ def write_map3d(policy, course: str, seed: int, voxel_m: float, out_png: Path,
     The env gives RGB-D whatever the policy reads (it is fed only its own keys), so the map is coloured.
     Returns (caption, png).
     """
-    from .eval.evaluate import policy_env_config
-    from .eval.episodes import fly_episode
-    from .eval.evaluate import make_eval_env
-    from .eval.map3d import fuse_episode, write_png
+    from ...eval.evaluate import policy_env_config
+    from ...eval.episodes import fly_episode
+    from ...eval.evaluate import make_eval_env
+    from ...eval.map3d import fuse_episode, write_png
 
     env = make_eval_env(course, policy_env_config(policy, "rgbd", max_steps))
     try:

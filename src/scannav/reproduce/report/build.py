@@ -3,10 +3,10 @@
 Inputs:
 
 - the shipped policies ``<policies>/<name>.pt`` (:mod:`scannav.policies`), flown now;
-- the training logs ``<logs>/<name>/`` (:mod:`scannav.report_logs`);
+- the training logs ``<logs>/<name>/`` (:mod:`scannav.reproduce.report.logs`);
 - the ablation runs ``<logs>/ablation/<scheme>-s<seed>/``, summarised by
-  :mod:`scannav.ablation` (imported lazily: without it, or without runs, the
-  section says "ablation: not run yet");
+  :mod:`scannav.reproduce.ablation.table` and drawn by :mod:`scannav.reproduce.ablation.figure`
+  (imported lazily: without them, or without runs, the section says "ablation: not run yet");
 - the method notes ``reports/notes.md``, included verbatim.
 
 Outputs: ``<out>/REPORT.md`` and ``<out>/reports/figures/*.png``, linked with
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-from .report_flights import DEFAULT_ROWS, TableRow
+from .flights import DEFAULT_ROWS, TableRow
 
 REPORT_NAME = "REPORT.md"
 FIGURES = Path("reports") / "figures"
@@ -48,6 +48,8 @@ SECTIONS = (
     "## How to regenerate",
 )
 """Section headers of REPORT.md, in order."""
+ABLATION = "scannav.reproduce.ablation"
+"""Package of the ablation modules the ablation section imports (lazily)."""
 
 
 @dataclass(frozen=True)
@@ -105,7 +107,7 @@ class ReportConfig:
 @contextlib.contextmanager
 def staged_report(out_dir: Path) -> Iterator[Path]:
     """Yield a temp folder inside ``out_dir`` holding ``reports/figures/``; on success install it, else delete it."""
-    from .eval.evaluate import file_mode
+    from ...eval.evaluate import file_mode
 
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".report.tmp-", dir=out_dir))
@@ -143,7 +145,7 @@ def narrow_to_shipped(cfg: ReportConfig) -> tuple[ReportConfig, list[str]]:
 
     Raises FileNotFoundError naming the first missing policy unless ``cfg.allow_missing``,
     and also when nothing at all is shipped (there would be no report to write)."""
-    from .policies import shipped_policy_path
+    from ...policies import shipped_policy_path
 
     missing = []
     for name in cfg.policy_names:
@@ -176,15 +178,15 @@ def _missing_banner(missing: list[str]) -> list[str]:
 
 def _load_policies(cfg: ReportConfig) -> dict:
     """Every shipped policy the rows need (fails before anything is flown or written)."""
-    from .agent.inference import load_policy
-    from .policies import shipped_policy_path
+    from ...agent.inference import load_policy
+    from ...policies import shipped_policy_path
 
     return {name: load_policy(shipped_policy_path(name, "pt", cfg.policy_dir)) for name in cfg.policy_names}
 
 
 def _section_table(cfg: ReportConfig, table) -> list[str]:
-    from .eval.evaluate import failure_sites_markdown, results_markdown
-    from .report_flights import check_no_crash_success, table_markdown, zero_shot_note
+    from ...eval.evaluate import failure_sites_markdown, results_markdown
+    from .flights import check_no_crash_success, table_markdown, zero_shot_note
 
     check = check_no_crash_success(table)
     print(check)
@@ -203,8 +205,8 @@ def _section_table(cfg: ReportConfig, table) -> list[str]:
 
 
 def _section_curves(cfg: ReportConfig, logs: list, tmp: Path) -> list[str]:
-    from .eval.learning_curves import plot_learning_curves, read_run
-    from .report_logs import plot_success_from_start, time_to_target_markdown
+    from ...eval.learning_curves import plot_learning_curves, read_run
+    from .logs import plot_success_from_start, time_to_target_markdown
 
     lines = [SECTIONS[1], "",
              "Training episodes start from RSP/CSS draws (paper §3.1), so their success rate is not Table 1's; "
@@ -233,7 +235,7 @@ def _section_curves(cfg: ReportConfig, logs: list, tmp: Path) -> list[str]:
 
 
 def _section_trajectories(cfg: ReportConfig, table, tmp: Path) -> list[str]:
-    from .report_flights import write_trajectories
+    from .flights import write_trajectories
 
     lines = [SECTIONS[2], "",
              "The same seed flown by a random-init network and by the trained policy (paper Figures 11-16): top "
@@ -247,7 +249,7 @@ def _section_trajectories(cfg: ReportConfig, table, tmp: Path) -> list[str]:
 
 
 def _section_map(cfg: ReportConfig, policies: dict, table, tmp: Path) -> list[str]:
-    from .report_flights import map3d_seed, write_map3d
+    from .flights import map3d_seed, write_map3d
 
     row = next(r for r in cfg.rows if r.course == cfg.map_course)
     seed = map3d_seed(table, cfg.map_course)
@@ -266,17 +268,17 @@ def _section_ablation(cfg: ReportConfig, tmp: Path) -> list[str]:
     if not folder.is_dir() or not any(p.is_dir() for p in folder.iterdir()):
         return lines + [f"ablation: not run yet (no runs in {folder}).", ""]
     try:
-        ablation = importlib.import_module("scannav.ablation")
+        table, figure = (importlib.import_module(f"{ABLATION}.{m}") for m in ("table", "figure"))
     except ModuleNotFoundError as e:
-        if e.name != "scannav.ablation":
+        if e.name not in (ABLATION, f"{ABLATION}.table", f"{ABLATION}.figure"):
             raise
-        return lines + ["ablation: not run yet (the scannav.ablation module is not installed).", ""]
-    summary = ablation.ablation_summary(folder)
+        return lines + [f"ablation: not run yet (the {e.name} module is not installed).", ""]
+    summary = table.ablation_summary(folder)
     if not summary:  # run folders exist, but no checkpoint of theirs has been evaluated from the start yet
         return lines + [f"ablation: not run yet (no run in {folder} has an evaluation yet).", ""]
     png = tmp / FIGURES / "ablation.png"
-    ablation.plot_ablation(folder, png)
-    lines += [_ablation_setup(folder), "", ablation.ablation_markdown(summary).rstrip("\n"), ""]
+    figure.plot_ablation(folder, png)
+    lines += [_ablation_setup(folder), "", table.ablation_markdown(summary).rstrip("\n"), ""]
     if png.is_file():
         lines += [_img(tmp, png, "ablation"), ""]
     return lines
@@ -307,8 +309,8 @@ def _ablation_setup(folder: Path) -> str:
 
 
 def _section_training(logs: list, policies: dict) -> list[str]:
-    from .policies import FORMATS
-    from .report_logs import training_markdown
+    from ...policies import FORMATS
+    from .logs import training_markdown
 
     counters = {name: p.counters for name, p in policies.items()}
     lines = [SECTIONS[5], "",
@@ -331,7 +333,7 @@ def _section_notes(cfg: ReportConfig) -> list[str]:
 
 
 def _header(cfg: ReportConfig) -> list[str]:
-    from . import __version__
+    from ... import __version__
 
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = ["# SCAN reproduction report", "",
@@ -350,8 +352,8 @@ def build_report(cfg: ReportConfig, progress: bool = True) -> Path:
     """Fly, plot and write ``<out>/REPORT.md`` and ``<out>/reports/figures/``; returns the REPORT.md path."""
     from tqdm import tqdm
 
-    from .report_flights import fly_table
-    from .report_logs import read_logs
+    from .flights import fly_table
+    from .logs import read_logs
 
     cfg, missing = narrow_to_shipped(cfg)
     policies = _load_policies(cfg)

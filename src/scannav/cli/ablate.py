@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from .ablation import AblationConfig
+    from ..reproduce.ablation.runs import AblationConfig
 
 
 def register(sub) -> None:
@@ -25,7 +25,7 @@ def register(sub) -> None:
     import dataclasses
     import types
 
-    from .ablation import SCHEMES, AblationConfig
+    from ..reproduce.ablation.runs import SCHEMES, AblationConfig
 
     # Field defaults without constructing a config: validation imports the env (numba), and --help stays fast.
     d = types.SimpleNamespace(**{f.name: f.default for f in dataclasses.fields(AblationConfig)})
@@ -60,7 +60,7 @@ def register(sub) -> None:
 
 def config_from_args(args) -> AblationConfig:
     """AblationConfig from the CLI arguments (ValueError on bad values)."""
-    from .ablation import AblationConfig
+    from ..reproduce.ablation.runs import AblationConfig
 
     return AblationConfig(course=args.course, obs_mode=args.obs, schemes=tuple(args.schemes),
                           seeds=tuple(args.seeds), total_env_steps=args.steps, num_envs=args.envs,
@@ -70,7 +70,8 @@ def config_from_args(args) -> AblationConfig:
 
 
 def cmd_ablate(args) -> int:
-    from .ablation import run_ablation, write_report
+    from ..reproduce.ablation.report import write_report
+    from ..reproduce.ablation.runs import run_ablation
 
     out = Path(args.out)
     if args.report_only:

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from . import runs
-from .benchinfo import cpu_model
+from .. import runs
+from ..benchinfo import cpu_model
 
 MAX_POLICY_BYTES = 10 * 1024 * 1024
 """Issue 7: each shipped policy file is at most 10 MB."""
@@ -105,7 +105,7 @@ def _write_csv(path: Path, rows: list[dict[str, Any]], columns: tuple[str, ...])
 def ship_run(run_dir: str | Path, name: str, policies_dir: str | Path, logs_dir: str | Path,
              checkpoint: str | Path | None = None, machine: str | None = None, notes: str = "") -> ShipResult:
     """Ship ``run_dir``'s newest (or the given) checkpoint as policy ``name`` (see module doc)."""
-    from .agent.export import export_policy_onnx
+    from ..agent.export import export_policy_onnx
 
     run_dir = Path(run_dir)
     if not name or not name.replace("-", "").replace("_", "").isalnum():

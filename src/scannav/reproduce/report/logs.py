@@ -69,7 +69,7 @@ def read_progress(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def read_logs(logs_dir: Path, name: str) -> RunLogs:
     """Read ``<logs_dir>/<name>``; never raises for a missing or bad file (see ``problems``)."""
-    from .eval.watch import read_evals
+    from ...eval.watch import read_evals
 
     folder = Path(logs_dir) / name
     logs = RunLogs(name, folder, (folder / "episodes.csv").is_file(), [], np.empty(0), np.empty(0), None)
@@ -160,7 +160,7 @@ def plot_success_from_start(runs: Sequence[RunLogs], thresholds: dict[str, float
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .eval.trajectory_plots import save_figure
+    from ...eval.trajectory_plots import save_figure
 
     fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(8, 3) if small else (12, 4))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]

@@ -30,8 +30,8 @@ def default_out_path(src: Path, fmt: str = "onnx") -> Path:
 
 
 def cmd_export(args) -> int:
-    from .agent.export import PARITY_TOL, export_policy_onnx
-    from .cli_eval import resolve_run_path
+    from ..agent.export import PARITY_TOL, export_policy_onnx
+    from ._common import resolve_run_path
 
     if args.format not in FORMATS:  # argparse's choices already refuse it; kept for direct callers
         raise ValueError(f"--format must be one of {FORMATS}, got {args.format!r}")

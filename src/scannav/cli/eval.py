@@ -12,38 +12,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
-from .env.config import OBS_MODES
-from .threads import single_env_threads
+from ..env.config import OBS_MODES
+from ..threads import single_env_threads
+from ._common import resolve_run_path
 
 DEFAULT_COURSE = "static"
 
 
-def resolve_run_path(arg: str, runs_dir: str | Path = "runs") -> Path:
-    """``arg`` as a path, else ``<runs_dir>/<arg>``; CheckpointError naming both if neither exists."""
-    from .runs import CheckpointError
-
-    p = Path(arg)
-    if p.exists():
-        return p
-    q = Path(runs_dir) / arg
-    if q.exists():
-        return q
-    raise CheckpointError(f"no such run or checkpoint: {arg!r} (looked for {p} and {q})")
-
-
-def _run_course(policy) -> str | None:
-    rc = policy.run_config or {}
-    c = rc.get("course", (rc.get("env") or {}).get("course") if isinstance(rc.get("env"), dict) else None)
-    return c if isinstance(c, str) else None
-
-
 def _load(args, obs_mode_for_untrained: str):
     """The policy named by ``args.run`` / ``args.untrained``."""
-    from .agent.inference import load_policy, random_init_policy
-    from .env.scan_env import make_spaces
-    from .eval.evaluate import eval_env_config
+    from ..agent.inference import load_policy, random_init_policy
+    from ..env.scan_env import make_spaces
+    from ..eval.evaluate import eval_env_config
 
     if args.untrained or args.run == "untrained":
         obs_space, act_space = make_spaces(eval_env_config(None, obs_mode_for_untrained))
@@ -53,19 +33,11 @@ def _load(args, obs_mode_for_untrained: str):
     return load_policy(resolve_run_path(args.run, args.runs_dir))
 
 
-def _policy_fn(policy, stochastic: bool, seed: int):
-    return policy.policy_fn(deterministic=not stochastic,
-                            rng=np.random.default_rng(seed) if stochastic else None)
-
-
 # --------------------------------------------------------------------------- eval
 
 def cmd_eval(args) -> int:
-    from tqdm import tqdm
-
-    from .agent.inference import random_init_policy
-    from .eval.evaluate import (evaluate, make_eval_env, policy_env_config, staged_output, write_comparison_figures,
-                                write_results, write_trajectory_figures)
+    from ..agent.inference import random_init_policy
+    from ..eval.evaluate import evaluate_to_folder, policy_env_config, policy_envs, run_course
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
@@ -73,35 +45,14 @@ def cmd_eval(args) -> int:
         raise ValueError(f"--trajectories must be >= 0, got {args.trajectories}")
     single_env_threads()
     policy = _load(args, args.obs_mode or "rgbd")
-    courses = args.course or [_run_course(policy) or DEFAULT_COURSE]
-    cfg = policy_env_config(policy, args.obs_mode, args.max_steps)
-    envs = []
-    for c in dict.fromkeys(courses):  # build every env first: an unknown course fails before any flight
-        env = make_eval_env(c, cfg)
-        policy.check_compatible(env.observation_space)
-        envs.append(env)
-    controllers = [(policy.name, policy)]
+    courses = args.course or [run_course(policy) or DEFAULT_COURSE]
+    envs = policy_envs(policy, courses, policy_env_config(policy, args.obs_mode, args.max_steps))
+    untrained = None
     if args.compare_untrained and policy.name != "untrained":
-        controllers.append(("untrained", random_init_policy(envs[0].observation_space, envs[0].action_space,
-                                                            seed=args.seed)))
+        untrained = random_init_policy(envs[0].observation_space, envs[0].action_space, seed=args.seed)
     out = Path(args.out) if args.out else Path("out") / "eval" / policy.name
-    keep = max(args.trajectories, 1 if len(controllers) > 1 else 0)
-    results = []
-    with staged_output(out) as tmp, tqdm(total=args.episodes * len(envs) * len(controllers), desc="eval",
-                                         unit="ep", dynamic_ncols=True) as bar:
-        for env in envs:
-            recs = {}
-            for name, pol in controllers:
-                bar.set_postfix_str(f"{env.course.name} / {name}")
-                res, recs[name] = evaluate(env, _policy_fn(pol, args.stochastic, args.seed), args.episodes,
-                                           args.seed, name, keep_records=keep, progress=bar)
-                results.append(res)
-            if args.trajectories:
-                for name, _ in controllers:
-                    write_trajectory_figures(env.course, recs[name][:args.trajectories], tmp, name)
-            if len(controllers) > 1:
-                write_comparison_figures(env.course, recs["untrained"][0], recs[policy.name][0], tmp, policy.name)
-        write_results(results, tmp)
+    evaluate_to_folder(policy, envs, args.episodes, args.seed, out, untrained=untrained, stochastic=args.stochastic,
+                       trajectories=args.trajectories)
     print((out / "results.md").read_text())
     print(f"results written to {out.resolve()}/")
     return 0
@@ -110,8 +61,8 @@ def cmd_eval(args) -> int:
 # --------------------------------------------------------------------------- plot
 
 def cmd_plot(args) -> int:
-    from .eval.evaluate import staged_output
-    from .eval.learning_curves import plot_learning_curves, read_run
+    from ..eval.evaluate import staged_output
+    from ..eval.learning_curves import plot_learning_curves, read_run
 
     if args.window is not None and args.window < 1:
         raise ValueError(f"--window must be >= 1, got {args.window}")
@@ -128,10 +79,8 @@ def cmd_plot(args) -> int:
 # --------------------------------------------------------------------------- play
 
 def cmd_play(args) -> int:
-    from tqdm import tqdm
-
-    from .eval.evaluate import make_eval_env, policy_env_config, staged_output
-    from .eval.video import episode_frames, fly_and_capture, write_video
+    from ..eval.evaluate import make_eval_env, policy_env_config, run_course
+    from ..eval.video import play_to_folder
 
     if args.fps <= 0:
         raise ValueError(f"--fps must be > 0, got {args.fps}")
@@ -139,32 +88,14 @@ def cmd_play(args) -> int:
         raise ValueError(f"--voxel must be > 0, got {args.voxel}")
     single_env_threads()
     policy = _load(args, "rgbd")
-    course = args.course or _run_course(policy) or DEFAULT_COURSE
+    course = args.course or run_course(policy) or DEFAULT_COURSE
     # Record RGB and depth for the video whatever the policy reads; it is fed only its own keys.
     cfg = policy_env_config(policy, "rgbd", args.max_steps)
     env = make_eval_env(course, cfg, render_mode="rgb_array")
     policy.check_compatible(env.observation_space, allow_extra_keys=True)
     out = Path(args.out) if args.out else Path("out") / "play" / policy.name
-    stem = f"{env.course.name}_{policy.name}_seed{args.seed}"
-    fn = _policy_fn(policy, args.stochastic, args.seed)
-    with staged_output(out) as tmp:
-        with tqdm(total=env.task.max_steps, desc=f"fly {env.course.name}", unit="step", dynamic_ncols=True) as bar:
-            def stepping(obs, info):
-                bar.update(1)
-                return fn(obs, info)
-
-            cap = fly_and_capture(env, stepping, seed=args.seed)
-        rec = cap.record
-        frames = episode_frames(cap, env.cfg.world.camera.max_range_m)
-        video = write_video(frames, tmp / f"{stem}.{args.format}", fps=args.fps, fmt=args.format)
-        written = [video.name]
-        if args.map3d:
-            from .eval.map3d import fuse_episode, write_map3d
-
-            cloud = fuse_episode(rec, env.cfg.world.camera, args.voxel)
-            written += [p.name for p in write_map3d(cloud, rec.path_world_m, tmp, f"{stem}_map3d",
-                                                    f"{env.course.name}: {policy.name} (fused depth, "
-                                                    f"{args.voxel:g} m voxels)")]
+    rec, written = play_to_folder(policy, env, args.seed, out, stochastic=args.stochastic, fmt=args.format,
+                                  fps=args.fps, map3d_voxel_m=args.voxel if args.map3d else None)
     outcome = "success" if rec.success else "crash" if rec.crash else "collision" if rec.collision else "timeout"
     print(f"{env.course.name}: {policy.name} flew {rec.length} steps ({outcome}), return {rec.ret:.2f}")
     print(f"wrote {', '.join(written)} to {out.resolve()}/")
@@ -184,7 +115,7 @@ def _policy_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_watch(args) -> int:
-    from .eval.watch import WatchConfig, watch, watch_once
+    from ..eval.watch import WatchConfig, watch, watch_once
 
     single_env_threads()
     run_dir = resolve_run_path(args.run, args.runs_dir)

@@ -1,0 +1,107 @@
+"""Training runs for ``scannav train`` (paper §3, Algorithm 1): the run folder, the envs, the loop.
+
+A run folder ``<runs-dir>/<name>/`` holds config.json, TensorBoard events,
+episodes.csv and atomic checkpoints (see :mod:`scannav.runs`). Checkpoints
+carry the full env state (every drone, mover, RNG and the CSS table), so a
+resumed run continues bit-identically. :func:`train_loop` turns Ctrl-C or
+SIGTERM into a checkpoint and a clean exit.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+from ..configio import config_from_dict, config_to_dict
+
+
+def make_envs(course: str, env_cfg, num_envs: int):
+    """The native vector env, and the hooks that put its full state into checkpoints."""
+    from ..env.vector_env import ScanNavVectorEnv
+
+    venv = ScanNavVectorEnv(course, num_envs=num_envs, config=env_cfg)
+
+    def load(extra: dict) -> bool:
+        if "env_state" not in extra:
+            return False
+        venv.load_state_dict(extra["env_state"])
+        return True
+
+    return venv, (lambda: {"env_state": venv.state_dict()}), load
+
+
+def check_new_run(run_dir: Path) -> None:
+    """ValueError if ``run_dir`` already holds checkpoints (a fresh run must not overwrite one)."""
+    from .. import runs
+
+    if runs.list_checkpoints(run_dir):
+        raise ValueError(f"run {run_dir} already exists; pass --resume to continue it or choose another --name")
+
+
+def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg):
+    """A :class:`~scannav.agent.trainer.Trainer` for a fresh run in ``run_dir`` (see :func:`check_new_run`)."""
+    from ..agent.trainer import Trainer
+
+    check_new_run(run_dir)
+    venv, save_fn, load_fn = make_envs(course, env_cfg, num_envs)
+    return Trainer(venv, train_cfg, run_dir,
+                   run_config={"course": course, "num_envs": num_envs, "env": config_to_dict(env_cfg)},
+                   extra_state_fn=save_fn, load_extra_state_fn=load_fn)
+
+
+def resume_trainer(run_dir: Path, total_env_steps: int, torch_threads: int | None):
+    """The :class:`~scannav.agent.trainer.Trainer` of ``run_dir``'s newest checkpoint, its envs rebuilt from
+    config.json (``torch_threads`` None: the run's own)."""
+    from .. import runs
+    from ..agent.trainer import Trainer
+    from ..env.config import EnvConfig
+
+    if not runs.list_checkpoints(run_dir):
+        raise ValueError(f"--resume: no checkpoint in {run_dir}")
+    cfg = runs.read_run_config(run_dir)
+    env_cfg = config_from_dict(EnvConfig, cfg["env"], where=f"{run_dir}/config.json: env")
+    venv, save_fn, load_fn = make_envs(cfg["course"], env_cfg, int(cfg["num_envs"]))
+    return Trainer.resume(venv, run_dir, total_env_steps=total_env_steps, torch_threads=torch_threads,
+                          extra_state_fn=save_fn, load_extra_state_fn=load_fn)
+
+
+SHOWN = ("charts/steps_per_s", "episode/return", "episode/success")
+"""Metrics shown on the progress bar (names as the trainer logs them)."""
+
+
+def train_loop(trainer, run_dir: Path, no_progress: bool) -> int:
+    """Train to ``trainer.config.total_env_steps`` with a progress bar (``no_progress``: a log line every
+    10 updates); Ctrl-C or SIGTERM finishes the current update. Always checkpoints and closes the trainer."""
+    from tqdm import tqdm
+
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True  # finish the current update, then checkpoint and exit
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    total = trainer.config.total_env_steps
+    bar = tqdm(total=total, initial=trainer.global_step, unit="step", disable=no_progress, dynamic_ncols=True)
+    t0, last = time.perf_counter(), trainer.global_step
+    metrics: dict = {}
+    try:
+        while trainer.global_step < total and not stop["flag"]:
+            if not trainer.train(num_updates=1, callback=metrics.update, final_checkpoint=False):
+                break
+            bar.update(trainer.global_step - last)
+            last = trainer.global_step
+            post = {k.split("/")[-1]: f"{v:.3g}" for k, v in metrics.items() if k in SHOWN}
+            bar.set_postfix(post, refresh=False)
+            if no_progress and trainer.update % 10 == 0:
+                print(f"update {trainer.update} step {trainer.global_step}/{total} {post}", flush=True)
+    finally:
+        bar.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+        ck = trainer.save_checkpoint()
+        trainer.close()
+    wall = time.perf_counter() - t0
+    why = "interrupted" if stop["flag"] else "finished"
+    print(f"{why}: {trainer.global_step} steps, {wall:.0f} s; checkpoint {ck}; run folder {run_dir.resolve()}")
+    return 0
