@@ -12,8 +12,8 @@ from gymnasium import spaces
 
 from scannav import runs
 from scannav.agent.config import NetworkConfig, TrainConfig
-from scannav.agent.inference import (describe_observation_space, load_policy, load_policy_fn, random_init_policy,
-                                     spec_from_space)
+from scannav.agent.inference import load_policy, load_policy_fn, random_init_policy
+from scannav.agent.obs_spec import describe_observation_space, spec_from_space
 from scannav.agent.networks import ActorCritic
 from scannav.env import rewards as R
 from scannav.eval import learning_curves as LC

@@ -15,7 +15,8 @@ from fake_env import FlyForwardEnv, make_envs
 from scannav import __version__, runs
 from scannav.agent import export as E
 from scannav.agent.config import NetworkConfig, PPOConfig, TrainConfig
-from scannav.agent.inference import describe_observation_space, load_policy
+from scannav.agent.inference import load_policy
+from scannav.agent.obs_spec import describe_observation_space
 from scannav.agent.onnx_policy import OnnxPolicy
 from scannav.agent.trainer import Trainer
 from scannav.cli import main as cli_main

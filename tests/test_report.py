@@ -16,8 +16,8 @@ from PIL import Image
 
 from scannav import runs
 from scannav.agent.config import NetworkConfig, TrainConfig
-from scannav.agent.inference import describe_observation_space
 from scannav.agent.networks import ActorCritic
+from scannav.agent.obs_spec import describe_observation_space
 from scannav.cli import main
 from scannav.configio import config_to_dict
 from scannav.env import rewards as R

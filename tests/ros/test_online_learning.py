@@ -28,7 +28,8 @@ import pytest
 import torch
 
 from scannav.agent.config import PPOConfig, TrainConfig
-from scannav.agent.inference import describe_observation_space, load_policy
+from scannav.agent.inference import load_policy
+from scannav.agent.obs_spec import describe_observation_space
 from scannav.agent.trainer import Trainer
 from scannav.env.rewards import RewardConfig
 from scannav.perception.obstacles import Detection

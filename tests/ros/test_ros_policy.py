@@ -144,7 +144,7 @@ def test_check_action_validates():
 def _save_checkpoint(path, model, obs_space):
     from scannav import runs
     from scannav.agent.config import TrainConfig
-    from scannav.agent.inference import describe_observation_space
+    from scannav.agent.obs_spec import describe_observation_space
 
     run_config = {"observation_space": describe_observation_space(obs_space)}
     runs.save_checkpoint(path, {"train_config": TrainConfig().to_dict(), "run_config": run_config,

@@ -45,8 +45,9 @@ from torch import nn
 from .. import __version__ as SCANNAV_VERSION
 from .. import runs
 from .config import NetworkConfig
-from .inference import LoadedPolicy, ObsSpec, load_policy
+from .inference import LoadedPolicy, load_policy
 from .networks import ActorCritic, obs_to_torch
+from .obs_spec import ObsSpec
 # The reader of these files; re-exported so that ``export.load_onnx_policy`` etc. keep working.
 from .onnx_policy import (INPUT_DTYPES, META_PREFIX, ONNX_FORMAT, ONNX_FORMAT_VERSION,  # noqa: F401
                           OUTPUT_NAMES, OnnxPolicy, load_onnx_policy, onnx_session, read_onnx_metadata)

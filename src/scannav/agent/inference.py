@@ -24,7 +24,6 @@ noise drawn from a passed ``numpy.random.Generator``. Both are clipped to [-1, 1
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -36,82 +35,14 @@ from gymnasium import spaces
 from .. import runs
 from ..runs import CheckpointError
 from .config import NetworkConfig, TrainConfig
-from .networks import OBS_KEYS, ActorCritic, obs_to_torch, trunk_output_hw
+from .networks import OBS_KEYS, ActorCritic, obs_to_torch
+from .obs_spec import ObsSpec, check_compatible, spec_from_space, trunk_cells
 
 PolicyFn = Callable[[dict, dict], np.ndarray]
 """(observation, info) -> action (3,), the type :func:`scannav.eval.episodes.fly_episode` flies."""
 
 ACTION_DIM = 3
 _CHANNELS_TO_KEYS = {1: ("depth",), 3: ("rgb",), 4: ("rgb", "depth")}
-
-
-def trunk_cells(height_px: int, width_px: int, network: NetworkConfig | None = None) -> int:
-    """Spatial cells after the conv trunk (see :func:`scannav.agent.networks.trunk_output_hw`)."""
-    h, w = trunk_output_hw(height_px, width_px, network or NetworkConfig())
-    return h * w
-
-
-@dataclass(frozen=True)
-class ObsSpec:
-    """What a policy was trained to see."""
-
-    keys: tuple[str, ...]
-    """Observation keys in network order ("rgb" before "depth")."""
-    height_px: int | None
-    """Image height; None when only the trunk's feature cells are known (weights-only checkpoints)."""
-    width_px: int | None
-    """Image width; None like ``height_px``."""
-    cells: int
-    """Spatial feature cells after the convolutional trunk (always known)."""
-    max_range_m: float | None
-    """Depth range of the camera the policy saw (None for an RGB-only policy)."""
-
-    @property
-    def obs_mode(self) -> str:
-        """The env ``obs_mode`` giving these keys."""
-        return {("depth",): "depth", ("rgb",): "rgb", ("rgb", "depth"): "rgbd"}[self.keys]
-
-    def space(self, network: NetworkConfig | None = None) -> spaces.Dict:
-        """An observation space matching the spec (the exact size, or one with the same feature cells
-        for the trunk of ``network``, default :class:`NetworkConfig`)."""
-        h, w = self.height_px, self.width_px
-        if h is None or w is None:
-            # Any size with the same trunk output fits the weights; pick a square-ish one.
-            net = network or NetworkConfig()
-            stride = net.conv1_stride * net.conv2_stride
-            side = max(d for d in range(1, int(math.isqrt(self.cells)) + 1) if self.cells % d == 0)
-            h, w = stride * side, stride * (self.cells // side)
-        sp: dict[str, spaces.Box] = {}
-        if "rgb" in self.keys:
-            sp["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
-        if "depth" in self.keys:
-            sp["depth"] = spaces.Box(0.0, np.float32(self.max_range_m or 1.0), (h, w, 1), np.float32)
-        return spaces.Dict(sp)
-
-    def describe(self) -> str:
-        """Human-readable summary, e.g. "depth 64x64 (range 10 m)"."""
-        size = f"{self.height_px}x{self.width_px}" if self.height_px else f"{self.cells} feature cells"
-        rng = f" (range {self.max_range_m:g} m)" if self.max_range_m else ""
-        return f"{'+'.join(self.keys)} {size}{rng}"
-
-
-def describe_observation_space(observation_space: spaces.Dict) -> dict[str, Any]:
-    """JSON-able description for ``run_config["observation_space"]`` (read back exactly by :func:`load_policy`)."""
-    spec = spec_from_space(observation_space)
-    return {"keys": list(spec.keys), "height_px": spec.height_px, "width_px": spec.width_px,
-            "max_range_m": spec.max_range_m}
-
-
-def spec_from_space(observation_space: spaces.Dict, network: NetworkConfig | None = None) -> ObsSpec:
-    """The :class:`ObsSpec` of an env observation space."""
-    if not isinstance(observation_space, spaces.Dict):
-        raise ValueError(f"observation_space must be a gymnasium Dict space, got {type(observation_space).__name__}")
-    keys = tuple(k for k in OBS_KEYS if k in observation_space.spaces)
-    if not keys:
-        raise ValueError(f"observation_space has neither 'rgb' nor 'depth' (keys {list(observation_space.spaces)})")
-    h, w = observation_space.spaces[keys[0]].shape[:2]
-    rng = float(np.max(observation_space.spaces["depth"].high)) if "depth" in keys else None
-    return ObsSpec(keys, int(h), int(w), trunk_cells(int(h), int(w), network), rng)
 
 
 def _spec_from_run_config(run_config: dict[str, Any], network: NetworkConfig | None = None) -> ObsSpec | None:
@@ -185,25 +116,8 @@ class LoadedPolicy:
         ``allow_extra_keys``: the env may give more keys than the policy reads (e.g. an RGB-D env
         recording a video for a depth-only policy, which is fed only its depth).
         """
-        if allow_extra_keys and isinstance(observation_space, spaces.Dict) and \
-                all(k in observation_space.spaces for k in self.spec.keys):
-            observation_space = spaces.Dict({k: observation_space.spaces[k] for k in self.spec.keys})
-        env = spec_from_space(observation_space, self.train_config.network if self.train_config else None)
-        if env.keys != self.spec.keys:
-            raise CheckpointError(f"policy {self.source} was trained on {self.spec.describe()} observations, "
-                                  f"but the env gives {env.describe()} (keys differ: obs_mode "
-                                  f"{self.spec.obs_mode!r} vs {env.obs_mode!r})")
-        if self.spec.height_px is not None:
-            same = (env.height_px, env.width_px) == (self.spec.height_px, self.spec.width_px)
-        else:
-            same = env.cells == self.spec.cells
-        if not same:
-            raise CheckpointError(f"policy {self.source} was trained on {self.spec.describe()} images, "
-                                  f"but the env gives {env.describe()} (resolution differs)")
-        if self.spec.max_range_m is not None and env.max_range_m is not None and \
-                not math.isclose(self.spec.max_range_m, env.max_range_m, rel_tol=1e-4):
-            raise CheckpointError(f"policy {self.source} was trained with a depth range of {self.spec.max_range_m:g} m, "
-                                  f"but the env's camera range is {env.max_range_m:g} m")
+        check_compatible(self.spec, observation_space, self.source,
+                         self.train_config.network if self.train_config else None, allow_extra_keys)
 
     def _check_obs(self, obs: dict[str, np.ndarray], batched: bool) -> None:
         for k in self.spec.keys:
@@ -280,7 +194,7 @@ def _policy_name(ckpt: Path) -> str:
 
 
 def _load_onnx(path: Path):
-    # Imported here: only .onnx files need it (and it imports this module back, lazily, for its spec).
+    # Imported here: only .onnx files need it.
     from .onnx_policy import load_onnx_policy
 
     return load_onnx_policy(path)

@@ -29,27 +29,24 @@ only a shape/dtype check in Python and one ``session.run`` on views of the
 caller's arrays (no copies).
 
 Neither torch nor onnxruntime is imported with this module, so serving an ONNX
-policy needs numpy and onnxruntime only. :attr:`OnnxPolicy.spec`,
-:meth:`OnnxPolicy.check_compatible` and the errors
-(:class:`~scannav.runs.CheckpointError`, a ValueError) import the torch side
-when used.
+policy needs numpy and onnxruntime only. The observation spec and its check
+come from :mod:`scannav.agent.obs_spec` (shared with the torch policies); the
+trunk's feature cells (:attr:`OnnxPolicy.spec` of a graph without them,
+:meth:`OnnxPolicy.check_compatible`) and the errors
+(:class:`~scannav.runs.CheckpointError`, a ValueError) import torch when used.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping, NoReturn
+from typing import Any, Callable, Mapping, NoReturn
 
 import numpy as np
 
 from .config import TrainConfig
+from .obs_spec import OBS_KEYS, ObsSpec, check_compatible, trunk_cells
 
-if TYPE_CHECKING:
-    from .inference import ObsSpec
-
-OBS_KEYS = ("rgb", "depth")
-"""Input names a graph may have, in the env's (and the network's) order."""
 ACTION_DIM = 3
 """(gas, rotation, elevation)."""
 INPUT_DTYPES = {"rgb": np.uint8, "depth": np.float32}
@@ -250,15 +247,13 @@ class OnnxPolicy:
 
     # ----- what it was trained on -----------------------------------------------------------------
     @property
-    def spec(self) -> "ObsSpec":
-        """The observation the policy expects, as :class:`~scannav.agent.inference.ObsSpec` (imports torch).
+    def spec(self) -> ObsSpec:
+        """The observation the policy expects, as :class:`~scannav.agent.obs_spec.ObsSpec`.
 
         ``cells`` is the metadata's (or derived from the image size); 0 for a
         foreign graph of dynamic image size, which records none.
         """
         if self._spec is None:
-            from .inference import ObsSpec, trunk_cells
-
             h, w = self.image_hw or (None, None)
             cells = self._cells if self._cells is not None else (trunk_cells(h, w) if h is not None else 0)
             self._spec = ObsSpec(self.obs_keys, h, w, cells, self.max_range_m)
@@ -267,18 +262,18 @@ class OnnxPolicy:
     def check_compatible(self, observation_space, allow_extra_keys: bool = False) -> None:
         """Raise CheckpointError if the env's observations are not what the policy expects.
 
-        The checks are :meth:`LoadedPolicy.check_compatible`'s own code, so an
+        The checks are :func:`scannav.agent.obs_spec.check_compatible`, as for
+        :meth:`~scannav.agent.inference.LoadedPolicy.check_compatible`, so an
         export refuses exactly what its checkpoint refuses. A foreign graph of
         dynamic image size records no size (nor range), so only its keys are checked.
         """
-        from .inference import LoadedPolicy
-
         if self.image_hw is None and not self.metadata:
             have = tuple(k for k in OBS_KEYS if k in getattr(observation_space, "spaces", {}))
             if not (set(self.obs_keys) <= set(have) if allow_extra_keys else have == self.obs_keys):
                 _fail(f"policy {self.source} reads {list(self.obs_keys)}, but the env gives {list(have)}")
             return
-        LoadedPolicy.check_compatible(self, observation_space, allow_extra_keys)
+        check_compatible(self.spec, observation_space, self.source,
+                         self.train_config.network if self.train_config else None, allow_extra_keys)
 
     # ----- acting ----------------------------------------------------------------------------------
     def _shape_error(self, k: str, obs: Mapping[str, np.ndarray], batched: bool) -> NoReturn:

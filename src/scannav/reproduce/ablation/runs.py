@@ -178,7 +178,8 @@ def train_one(cfg: AblationConfig, scheme: str, seed: int, run_dir: Path,
               log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train one run from scratch with evaluations from the start; returns what done.json holds."""
     from ...agent.config import PPOConfig, TrainConfig
-    from ...agent.inference import LoadedPolicy, describe_observation_space, spec_from_space
+    from ...agent.inference import LoadedPolicy
+    from ...agent.obs_spec import describe_observation_space, spec_from_space
     from ...agent.trainer import Trainer
     from ...configio import config_to_dict
     from ...env.config import EnvConfig

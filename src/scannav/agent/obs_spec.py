@@ -1,0 +1,128 @@
+"""What a policy was trained to see (:class:`ObsSpec`) and the check of an env against it.
+
+Shared by the torch policies (:mod:`scannav.agent.inference`) and the ONNX
+ones (:mod:`scannav.agent.onnx_policy`): both import this module and neither
+imports the other for it. No torch at import: only :func:`trunk_cells` (the
+trunk's geometry lives with the network, :func:`scannav.agent.networks.trunk_output_hw`)
+and a failed check (:class:`~scannav.runs.CheckpointError`) import it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NoReturn
+
+import numpy as np
+from gymnasium import spaces
+
+from .config import NetworkConfig
+
+OBS_KEYS = ("rgb", "depth")
+"""Observation keys a policy may read, in the env's (and the network's) order."""
+
+
+def _fail(msg: str) -> NoReturn:
+    # CheckpointError lives in scannav.runs, which imports torch: import it only when there is an error to raise.
+    from ..runs import CheckpointError
+
+    raise CheckpointError(msg)
+
+
+def trunk_cells(height_px: int, width_px: int, network: NetworkConfig | None = None) -> int:
+    """Spatial cells after the conv trunk (see :func:`scannav.agent.networks.trunk_output_hw`; imports torch)."""
+    from .networks import trunk_output_hw
+
+    h, w = trunk_output_hw(height_px, width_px, network or NetworkConfig())
+    return h * w
+
+
+@dataclass(frozen=True)
+class ObsSpec:
+    """What a policy was trained to see."""
+
+    keys: tuple[str, ...]
+    """Observation keys in network order ("rgb" before "depth")."""
+    height_px: int | None
+    """Image height; None when only the trunk's feature cells are known (weights-only checkpoints)."""
+    width_px: int | None
+    """Image width; None like ``height_px``."""
+    cells: int
+    """Spatial feature cells after the convolutional trunk (always known)."""
+    max_range_m: float | None
+    """Depth range of the camera the policy saw (None for an RGB-only policy)."""
+
+    @property
+    def obs_mode(self) -> str:
+        """The env ``obs_mode`` giving these keys."""
+        return {("depth",): "depth", ("rgb",): "rgb", ("rgb", "depth"): "rgbd"}[self.keys]
+
+    def space(self, network: NetworkConfig | None = None) -> spaces.Dict:
+        """An observation space matching the spec (the exact size, or one with the same feature cells
+        for the trunk of ``network``, default :class:`NetworkConfig`)."""
+        h, w = self.height_px, self.width_px
+        if h is None or w is None:
+            # Any size with the same trunk output fits the weights; pick a square-ish one.
+            net = network or NetworkConfig()
+            stride = net.conv1_stride * net.conv2_stride
+            side = max(d for d in range(1, int(math.isqrt(self.cells)) + 1) if self.cells % d == 0)
+            h, w = stride * side, stride * (self.cells // side)
+        sp: dict[str, spaces.Box] = {}
+        if "rgb" in self.keys:
+            sp["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+        if "depth" in self.keys:
+            sp["depth"] = spaces.Box(0.0, np.float32(self.max_range_m or 1.0), (h, w, 1), np.float32)
+        return spaces.Dict(sp)
+
+    def describe(self) -> str:
+        """Human-readable summary, e.g. "depth 64x64 (range 10 m)"."""
+        size = f"{self.height_px}x{self.width_px}" if self.height_px else f"{self.cells} feature cells"
+        rng = f" (range {self.max_range_m:g} m)" if self.max_range_m else ""
+        return f"{'+'.join(self.keys)} {size}{rng}"
+
+
+def describe_observation_space(observation_space: spaces.Dict) -> dict[str, Any]:
+    """JSON-able description for ``run_config["observation_space"]`` (read back exactly by :func:`load_policy`)."""
+    spec = spec_from_space(observation_space)
+    return {"keys": list(spec.keys), "height_px": spec.height_px, "width_px": spec.width_px,
+            "max_range_m": spec.max_range_m}
+
+
+def spec_from_space(observation_space: spaces.Dict, network: NetworkConfig | None = None) -> ObsSpec:
+    """The :class:`ObsSpec` of an env observation space."""
+    if not isinstance(observation_space, spaces.Dict):
+        raise ValueError(f"observation_space must be a gymnasium Dict space, got {type(observation_space).__name__}")
+    keys = tuple(k for k in OBS_KEYS if k in observation_space.spaces)
+    if not keys:
+        raise ValueError(f"observation_space has neither 'rgb' nor 'depth' (keys {list(observation_space.spaces)})")
+    h, w = observation_space.spaces[keys[0]].shape[:2]
+    rng = float(np.max(observation_space.spaces["depth"].high)) if "depth" in keys else None
+    return ObsSpec(keys, int(h), int(w), trunk_cells(int(h), int(w), network), rng)
+
+
+def check_compatible(spec: ObsSpec, observation_space: spaces.Dict, source: str,
+                     network: NetworkConfig | None = None, allow_extra_keys: bool = False) -> None:
+    """Raise :class:`~scannav.runs.CheckpointError` if ``observation_space`` is not what a policy of ``spec``
+    (from ``source``, its trunk ``network``) was trained on: keys, resolution (or feature cells) and depth range.
+
+    ``allow_extra_keys``: the env may give more keys than the policy reads (e.g. an RGB-D env
+    recording a video for a depth-only policy, which is fed only its depth).
+    """
+    if allow_extra_keys and isinstance(observation_space, spaces.Dict) and \
+            all(k in observation_space.spaces for k in spec.keys):
+        observation_space = spaces.Dict({k: observation_space.spaces[k] for k in spec.keys})
+    env = spec_from_space(observation_space, network)
+    if env.keys != spec.keys:
+        _fail(f"policy {source} was trained on {spec.describe()} observations, but the env gives "
+              f"{env.describe()} (keys differ: obs_mode {spec.obs_mode!r} vs {env.obs_mode!r})")
+    if spec.height_px is not None:
+        same = (env.height_px, env.width_px) == (spec.height_px, spec.width_px)
+    else:
+        same = env.cells == spec.cells
+    if not same:
+        _fail(f"policy {source} was trained on {spec.describe()} images, "
+              f"but the env gives {env.describe()} (resolution differs)")
+    if spec.max_range_m is not None and env.max_range_m is not None and \
+            not math.isclose(spec.max_range_m, env.max_range_m, rel_tol=1e-4):
+        _fail(f"policy {source} was trained with a depth range of {spec.max_range_m:g} m, "
+              f"but the env's camera range is {env.max_range_m:g} m")
