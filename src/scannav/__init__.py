@@ -1,9 +1,14 @@
 """scannav: SCAN, a self-trained controller for autonomous navigation (deep RL on RGB-D), with an embedded simulator.
 
 Importing the package registers the Gymnasium ids ``ScanNav-Static-v0``,
-``ScanNav-Dynamic-v0``, ``ScanNav-Unknown-v0``, ``ScanNav-Tiny-v0`` and
-``ScanNav-Corridor-v0``; ``gymnasium.make_vec(id, num_envs)`` builds the native
-batched vector env.
+``ScanNav-Dynamic-v0``, ``ScanNav-Unknown-v0``, ``ScanNav-Tiny-v0``,
+``ScanNav-Corridor-v0`` and ``ScanNav-Slalom-v0`` (:data:`COURSE_IDS`);
+``gymnasium.make_vec(id, num_envs)`` builds the native batched vector env.
+
+Layout: ``world/`` → ``sensors/`` → ``perception/`` → ``env/`` → ``agent/`` →
+``eval/`` is the library, ``ros/`` adapts it to ROS 1, ``reproduce/`` is the
+train → watch → ship → ablate → report → demo pipeline and ``cli/`` the
+``scannav`` command; the modules at this level are used across them.
 """
 
 __version__ = "0.1.0"

@@ -67,7 +67,9 @@ class ScanNavEnv(gym.Env):
     """SCAN: fly a quadrotor through an obstacle course from onboard RGB-D images.
 
     ## Description
-    The high-level controller of the paper (Olaz et al., SCAN): each action
+    The high-level controller of SCAN (Dooraki & Lee, "A Multi-Objective
+    Reinforcement Learning Based Controller for Autonomous Navigation in
+    Challenging Environments", *Machines* 2022, 10(7), 500): each action
     becomes the next waypoint for a low-level tracking controller, which flies
     there under speed, acceleration and yaw-rate limits in the embedded world
     (swept collision, moving walls and nets). The task is to reach the goal
@@ -89,8 +91,9 @@ class ScanNavEnv(gym.Env):
     The sum of four named terms, each reported as ``info["reward/<term>"]``
     (see :mod:`scannav.env.rewards`): collision (-1 on an onboard-detected
     collision), area (+1 on first entering each next area), goal (+5 on
-    reaching the goal region) and motivation (``0.1`` per metre of progress
-    along the course route, negative when regressing).
+    reaching the goal region) and motivation (1.0 per metre of change of the
+    route potential: progress along the course route, less 4.0 m for every
+    metre beyond 0.5 m off the route; negative when regressing or drifting off).
 
     ## Starting State
     ``start.mode``: ``"D"`` the course start; ``"RSP"`` a random collision-free
@@ -99,9 +102,10 @@ class ScanNavEnv(gym.Env):
 
     ## Episode End
     ``terminated`` on an onboard collision (obstacle distance below
-    ``detector.threshold_m``, from RANSAC-filtered depth points, paper §3), a
-    ground-truth crash (contact or leaving the bounds) or reaching the goal.
-    ``truncated`` only at the step limit.
+    ``detector.threshold_m``, 0.45 m, from RANSAC-filtered depth points, paper
+    §3), a ground-truth crash (contact or leaving the bounds) or reaching the
+    goal. ``truncated`` only at the step limit ``max_steps`` (default: 2.5
+    times the steps of the route at full gas, plus 50).
 
     ## Info
     ``reward/<term>``, ``collision`` (onboard), ``crash`` (ground truth),
@@ -111,10 +115,10 @@ class ScanNavEnv(gym.Env):
 
     ## Arguments
     ``course``: name of a shipped course ("static", "dynamic", "unknown",
-    "tiny", "corridor"), a YAML path or a ``Course``. ``obs_mode``: "depth",
-    "rgb" or "rgbd". ``config``: an :class:`EnvConfig` (``obs_mode`` overrides
-    its field). ``css_table``: a :class:`CSSTable` to share CSS statistics
-    between envs. ``render_mode``: "rgb_array" for a top-down view.
+    "tiny", "corridor", "slalom"), a YAML path or a ``Course``. ``obs_mode``:
+    "depth", "rgb" or "rgbd". ``config``: an :class:`EnvConfig` (``obs_mode``
+    overrides its field). ``css_table``: a :class:`CSSTable` to share CSS
+    statistics between envs. ``render_mode``: "rgb_array" for a top-down view.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
