@@ -41,6 +41,12 @@ are removed.
 
 Randomness: the kernels take the uniform draws ``u_hyp`` (B, n_hyp) in [0, 1)
 from the caller, which owns the seeded ``numpy.random.Generator``.
+
+Every kernel :func:`detect_batch_kernel` calls lives in this one file on purpose,
+although it is a little over the ~450 lines a module is held to: numba's on-disk
+cache (``cache=True``) only notices edits to the file of the cached function
+itself, so moving the plane refinement or the obstacle pass into another module
+would let an edit there leave the detector's cached machine code stale.
 """
 
 from __future__ import annotations

@@ -1,7 +1,11 @@
 """numba kernels of the RGB-D ray caster (see :mod:`scannav.sensors.camera`).
 
 Everything the kernel calls lives in this one file on purpose: numba's on-disk
-cache only notices edits to the file of the cached function itself.
+cache only notices edits to the file of the cached function itself. That is why
+the module is longer than the ~450 lines a module is held to: split along its
+seams (culling in :func:`prepare_world`, the intersections and shading, the tile
+loop), an edit to a callee in another file would leave :func:`render_kernel`'s
+cached machine code stale, and the camera would silently render with the old code.
 
 Ray parametrisation: the world ray through a pixel is ``o + t * d`` with
 ``d = R_world_optical @ (x, y, 1)``; the optical z of ``t * d`` is ``t``, so the
