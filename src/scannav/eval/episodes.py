@@ -48,9 +48,12 @@ class EpisodeRecord:
 
 def oracle_policy(env: ScanNavEnv) -> PolicyFn:
     """The scripted route follower, reading the pose from ``info``."""
-    from .scripted import RouteFollower
+    from .scripted import MoverAwareFollower, RouteFollower
 
-    rf = RouteFollower(env.course.route_m, env.cfg.world.flight)
+    if env.course.movers:  # wait for moving walls and nets (privileged: reads the true mover state)
+        rf = MoverAwareFollower(env.course, env.task.world, env.cfg.world.flight)
+    else:
+        rf = RouteFollower(env.course.route_m, env.cfg.world.flight)
     return lambda obs, info: rf.act_pose(info["pos_world_m"], info["yaw_rad"])
 
 

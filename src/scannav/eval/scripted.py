@@ -39,6 +39,8 @@ class RouteFollower:
         # Slow down while turning hard so the forward step does not cut corners into walls.
         span = self.flight.max_forward_step_m - self.flight.min_forward_step_m
         want_step = self.flight.max_forward_step_m * max(0.0, np.cos(yaw_err)) ** 4 * min(1.0, np.hypot(d[0], d[1]))
+        if abs(d[2]) > 1e-6:  # a steep route (stairs): slow down so the climb keeps up with the forward step
+            want_step = min(want_step, self.flight.max_climb_step_m * np.hypot(d[0], d[1]) / abs(d[2]))
         gas = np.clip(2 * (want_step - self.flight.min_forward_step_m) / span - 1, -1, self.gas)
         return np.array([gas, rot, elev], dtype=np.float32)
 
@@ -61,3 +63,46 @@ class ConstantPolicy:
 
     def act(self, obs=None) -> np.ndarray:
         return self.action.copy()
+
+
+class MoverAwareFollower:
+    """:class:`RouteFollower` that hovers while a moving obstacle would cross its next few waypoints.
+
+    A privileged oracle for courses with movers (paper §4.1, dynamic course): it reads the
+    ground-truth mover state of ``world`` (a :class:`~scannav.world.world.WorldBatch`, drone
+    ``index``), predicts the movers ``horizon`` actions ahead with their step schedule, and holds
+    position (gas -1, no climb) when a waypoint of the pursuit action, repeated, would come closer
+    than ``margin_m`` to a moving obstacle. Moving walls and nets move in their own plane, so waiting
+    in front of that plane is safe.
+    """
+
+    def __init__(self, course, world, flight: FlightConfig, index: int = 0, horizon: int = 3,
+                 margin_m: float = 0.5):
+        from ..world.distance import primitive_sdf
+        from ..world.motion import MoverTable, advance_movers, mover_offsets_m
+        self._sdf, self._adv, self._off = primitive_sdf, advance_movers, mover_offsets_m
+        self._moving = np.flatnonzero(course.geometry.mover >= 0)
+        self.follower = RouteFollower(course.route_m, flight)
+        self.course, self.world, self.flight, self.i = course, world, flight, index
+        self.table = MoverTable.from_movers(course.movers)
+        self.horizon, self.margin_m = horizon, margin_m
+
+    def act_pose(self, pos_world_m: np.ndarray, yaw_rad: float) -> np.ndarray:
+        a = self.follower.act_pose(pos_world_m, yaw_rad)
+        if self.table.m == 0:
+            return a
+        w, f = self.world, self.flight
+        s, d = w.mover_s_m[self.i].copy(), w.mover_dir[self.i].copy()
+        count = int(w.action_count[self.i])
+        yaw = yaw_rad + float(a[1]) * f.max_yaw_step_rad
+        fwd = f.min_forward_step_m + 0.5 * (float(a[0]) + 1) * (f.max_forward_step_m - f.min_forward_step_m)
+        step = np.array([fwd * np.cos(yaw), fwd * np.sin(yaw), float(a[2]) * f.max_climb_step_m])
+        pts, offs = [], []
+        for k in range(1, self.horizon + 1):
+            s, d = self._adv(self.table, s, d, count + k - 1, w.cfg.mover_every_n_actions)
+            pts.append(pos_world_m + min(k, 2) * step)
+            offs.append(self._off(self.table, s))
+        for p, off in zip(pts, offs):
+            if self._sdf(self.course.geometry, p[None], off, self._moving).min() < self.margin_m:
+                return np.array([-1.0, 0.0, 0.0], dtype=np.float32)
+        return a

@@ -301,6 +301,12 @@ def _read(path: Path, stack: tuple[Path, ...]) -> tuple[dict[str, Any], dict[str
         raw = yaml.safe_load(text)
     except yaml.YAMLError as e:
         raise CourseError(f"{path}: YAML syntax error: {e}") from None
+    return _read_mapping(raw, path, stack)
+
+
+def _read_mapping(raw: Any, path: Path, stack: tuple[Path, ...]
+                  ) -> tuple[dict[str, Any], dict[str, Path], list[Item], list[Item]]:
+    """Split one parsed course document (and its ``include``) into (merged doc, file of each key, elements, movers)."""
     if not isinstance(raw, dict):
         _fail(path, "<top>", f"expected a mapping of course keys, got {type(raw).__name__}")
     for key in raw:
@@ -351,11 +357,26 @@ def mover_offsets_m(movers: tuple[Mover, ...] | list[Mover], s_m: np.ndarray | N
 
 def load_course(name_or_path: str | Path, drone_radius_m: float | None = None) -> Course:
     """Load, expand and validate a course (see module doc); raises :class:`CourseError`."""
-    radius = FlightConfig().drone_radius_m if drone_radius_m is None else float(drone_radius_m)
     path = course_path(name_or_path)
     if not path.exists():
         raise CourseError(f"{path}: no such course file (shipped courses: {', '.join(list_courses())})")
-    doc, src, raw_elements, raw_movers = _read(path, ())
+    return _build_course(*_read(path, ()), path, drone_radius_m)
+
+
+def course_from_dict(doc: dict[str, Any], source: str = "<memory>", drone_radius_m: float | None = None) -> Course:
+    """Validate and expand a course given as the parsed YAML mapping (the same checks as :func:`load_course`).
+
+    ``source`` names the document in error messages and becomes ``Course.source``; an ``include`` is
+    resolved relative to it. The mapping is not modified. Used by :mod:`scannav.world.procgen`, so a
+    generated course and its YAML dump load into the same geometry.
+    """
+    path = Path(source)
+    return _build_course(*_read_mapping(doc, path, ()), path, drone_radius_m)
+
+
+def _build_course(doc: dict[str, Any], src: dict[str, Path], raw_elements: list[Item], raw_movers: list[Item],
+                  path: Path, drone_radius_m: float | None) -> Course:
+    radius = FlightConfig().drone_radius_m if drone_radius_m is None else float(drone_radius_m)
     for key in _REQUIRED_TOP:
         if key not in doc:
             _fail(path, key, "missing required key")

@@ -20,8 +20,10 @@ import numpy as np
 
 from .geometry import KIND_BOX, KIND_CYL, Geometry
 
-_CHUNK = 2048
-"""Points per block, keeping the (points x primitives) temporaries to a few MB."""
+_CHUNK = 256
+"""Points per block: keeps the (points x primitives) temporaries small, and along a route (2 cm
+samples) a block spans about 5 m, so the broad phase of :func:`signed_distance` keeps only the
+primitives near it."""
 
 
 def world_centers_m(geometry: Geometry, offsets_m: np.ndarray | None = None) -> np.ndarray:
@@ -38,24 +40,30 @@ def world_centers_m(geometry: Geometry, offsets_m: np.ndarray | None = None) -> 
     return c
 
 
-def primitive_sdf(geometry: Geometry, points_world_m: np.ndarray, offsets_m: np.ndarray | None = None) -> np.ndarray:
-    """Signed distance (P, N) from every point to every primitive, metres (negative inside)."""
+def primitive_sdf(geometry: Geometry, points_world_m: np.ndarray, offsets_m: np.ndarray | None = None,
+                  prims: np.ndarray | None = None) -> np.ndarray:
+    """Signed distance (P, N) from every point to every primitive, metres (negative inside).
+
+    ``prims`` (K,) restricts the columns to those primitive indices: (P, K).
+    """
     p = np.asarray(points_world_m, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"points_world_m has shape {p.shape}, expected (P, 3)")
     if np.any(~np.isin(geometry.kind, (KIND_BOX, KIND_CYL))):
         raise ValueError("geometry.kind holds an unknown primitive kind")
-    c = world_centers_m(geometry, offsets_m)
+    sel = slice(None) if prims is None else np.asarray(prims, dtype=np.int64)
+    c = world_centers_m(geometry, offsets_m)[sel]
     d = p[:, None, :] - c[None, :, :]                      # (P, N, 3)
-    cos, sin = np.cos(geometry.yaw_rad), np.sin(geometry.yaw_rad)
-    is_box = geometry.kind == KIND_BOX
+    yaw = geometry.yaw_rad[sel]
+    cos, sin = np.cos(yaw), np.sin(yaw)
+    is_box = geometry.kind[sel] == KIND_BOX
     # Box: rotate the offset into the box frame (R(yaw)^T d).
     lx = cos * d[..., 0] + sin * d[..., 1]
     ly = -sin * d[..., 0] + cos * d[..., 1]
     lx = np.where(is_box, np.abs(lx), np.hypot(d[..., 0], d[..., 1]))  # radial distance for cylinders
     ly = np.where(is_box, np.abs(ly), 0.0)
     lz = np.abs(d[..., 2])
-    half = geometry.half_m
+    half = geometry.half_m[sel]
     qx = lx - half[:, 0]
     qy = np.where(is_box, ly - half[:, 1], -np.inf)        # cylinders have only two axes
     qz = lz - half[:, 2]
@@ -80,10 +88,21 @@ def signed_distance(geometry: Geometry, points_world_m: np.ndarray,
     idx = np.full(len(p), -1, dtype=np.int64)
     if geometry.n == 0:
         return dist, idx
+    world_centers_m(geometry, offsets_m)  # validates offsets_m before aabb_m indexes with it
+    lo, hi = geometry.aabb_m(offsets_m)
     for s in range(0, len(p), _CHUNK):
-        sdf = primitive_sdf(geometry, p[s:s + _CHUNK], offsets_m)
+        chunk = p[s:s + _CHUNK]
+        # Broad phase (exact, not an approximation): every point of the chunk is within d(c) + r of
+        # the nearest surface, where c is a chunk point and r bounds |p - c|; a primitive whose AABB
+        # is farther than that from the chunk's AABB can attain the minimum for no point in it.
+        c_lo, c_hi = chunk.min(axis=0), chunk.max(axis=0)
+        gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo - c_hi, c_lo - hi)), axis=1)
+        centre = 0.5 * (c_lo + c_hi)
+        ub = float(primitive_sdf(geometry, centre[None], offsets_m).min()) + float(np.linalg.norm(c_hi - c_lo))
+        cand = np.flatnonzero(gap <= max(ub, 0.0) + 1e-9)
+        sdf = primitive_sdf(geometry, chunk, offsets_m, cand)
         k = np.argmin(sdf, axis=1)
-        idx[s:s + _CHUNK] = k
+        idx[s:s + _CHUNK] = cand[k]
         dist[s:s + _CHUNK] = sdf[np.arange(len(k)), k]
     return dist, idx
 
