@@ -144,25 +144,47 @@ def test_update_moves_mean_towards_positive_advantage_actions():
     assert d1 < d0 - 0.05
 
 
-@pytest.mark.slow
-def test_learns_fly_forward_fake_env():
-    """A random policy rarely reaches the goal in time (mean gas 0 → 7.5 m in 30 steps, goal 10 m away)."""
+FAKE_SEEDS = (0, 1, 2)
+FAKE_UPDATES = 40
+
+
+def _fly_forward_history(seed: int) -> list[dict]:
     envs = make_envs(8, size_px=16)
     # One torch thread: on the shared 2-core machine, 2 intra-op threads under contention were ~15x slower.
-    cfg = TrainConfig(seed=0, total_env_steps=8 * 32 * 20, torch_threads=1,
+    cfg = TrainConfig(seed=seed, total_env_steps=8 * 32 * FAKE_UPDATES, torch_threads=1,
                       ppo=PPOConfig(horizon_steps=32, learning_rate=2e-3, num_minibatches=2, update_epochs=4),
                       network=NetworkConfig(hidden_units=64, conv1_stride=2))  # 16 px images: keep 8x8 after conv1
     history: list[dict] = []
-    t0 = time.perf_counter()
     Trainer(envs, cfg, None).train(callback=history.append)
-    elapsed = time.perf_counter() - t0
-    assert len(history) == 20
-    first = np.mean([h["episode/success"] for h in history[:2]])
-    last = np.mean([h["episode/success"] for h in history[-3:]])
-    ret_first = np.mean([h["episode/return"] for h in history[:2]])
-    ret_last = np.mean([h["episode/return"] for h in history[-3:]])
-    print(f"fake-env learning: success {first:.2f} -> {last:.2f}, return {ret_first:.2f} -> {ret_last:.2f}, "
-          f"{len(history)} updates in {elapsed:.1f} s")
-    assert first < 0.25
-    assert last > 0.6
-    assert ret_last > ret_first + 0.8
+    assert len(history) == FAKE_UPDATES
+    return history
+
+
+@pytest.mark.slow
+def test_learns_fly_forward_fake_env():
+    """A random policy rarely reaches the goal in time (mean gas 0 → 7.5 m in 30 steps, goal 10 m away).
+
+    The verdict must not depend on the CPU: seeded training is bit-identical on one machine but not
+    across AVX2 / AVX-512 / AMX kernels, so one seed against a bar measured the CPU (seed 0 after
+    20 updates: 0.53 on AMD EPYC, > 0.6 on the Xeon it was written on). So: 40 updates, 3 seeds,
+    and a bar on their majority.
+
+    Measured on a 2-core AMD EPYC (AVX2), seeds 0-5, success over the last 3 updates:
+    after 20 updates 0.53 / 0.94 / 1.00 / 0.50 / 0.97 / 0.93 (the old budget was on the knee of the
+    curve); after 30: 0.97-1.00; after 40: 0.97-1.00 for every seed. First 2 updates: 0.00-0.13.
+    So the bar (each of >= 2 of 3 seeds above 0.8) has ~0.17 of margin per seed and one whole seed
+    of slack, while the untrained start (< 0.25) sits far below it. About 13 s per seed.
+    """
+    passed = 0
+    for seed in FAKE_SEEDS:
+        t0 = time.perf_counter()
+        history = _fly_forward_history(seed)
+        first = np.mean([h["episode/success"] for h in history[:2]])
+        last = np.mean([h["episode/success"] for h in history[-3:]])
+        ret_first = np.mean([h["episode/return"] for h in history[:2]])
+        ret_last = np.mean([h["episode/return"] for h in history[-3:]])
+        print(f"fake-env seed {seed}: success {first:.2f} -> {last:.2f}, return {ret_first:.2f} -> {ret_last:.2f}, "
+              f"{len(history)} updates in {time.perf_counter() - t0:.1f} s")
+        assert first < 0.25, f"seed {seed}: the untrained policy already succeeds ({first:.2f})"
+        passed += int(last > 0.8 and ret_last > ret_first + 0.8)
+    assert passed >= 2, f"only {passed} of {len(FAKE_SEEDS)} seeds learned to fly forward"
