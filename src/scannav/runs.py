@@ -25,6 +25,14 @@ as ``{"__ndarray__": tensor}`` and come back as numpy arrays, so opaque state
     extra           the dict returned by the caller's extra_state_fn (CSS table, env state) or {}
 
 Writes are atomic: a temp file in the same folder, fsync, then ``os.replace``.
+
+Kill -9 safety (tests/test_kill9.py): a SIGKILL can land anywhere. A checkpoint
+is then either complete or absent (only its temp file ``.ckpt_*.pt.tmp-<pid>``
+remains; :func:`remove_stale_temp_files` deletes such leftovers of dead
+processes). episodes.csv is appended before the update's checkpoint, so it may
+hold rows past the newest checkpoint and a torn last line; a resumed run drops
+both (:meth:`EpisodeLog.truncate_after`) and a fresh run in a folder without a
+checkpoint starts the log afresh (``EpisodeLog(..., fresh=True)``).
 """
 
 from __future__ import annotations
@@ -95,6 +103,40 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+_TEMP_RE = re.compile(r"^\..+\.tmp-(\d+)$")  # atomic_write_bytes' temp names: .<name>.tmp-<pid>
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. PermissionError: it exists, owned by someone else
+        return True
+    return True
+
+
+def remove_stale_temp_files(run_dir: str | Path) -> list[Path]:
+    """Delete temp files that a killed writer left in the run folder and its checkpoints/ (returns them).
+
+    A SIGKILL between ``open`` and ``os.replace`` in :func:`atomic_write_bytes` leaves
+    ``.<name>.tmp-<pid>`` behind (a whole checkpoint's worth of bytes). Only files of processes
+    that no longer exist are removed, so a live writer's temp file is never pulled from under it.
+    """
+    removed = []
+    for folder in (Path(run_dir), Path(run_dir) / "checkpoints"):
+        if not folder.is_dir():
+            continue
+        for p in folder.iterdir():
+            m = _TEMP_RE.match(p.name)
+            if m and p.is_file() and not _pid_alive(int(m.group(1))):
+                p.unlink(missing_ok=True)
+                removed.append(p)
+    return removed
 
 
 def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> Path:
@@ -191,12 +233,16 @@ def episode_columns(reward_terms: Iterable[str]) -> list[str]:
 
 
 class EpisodeLog:
-    """Appends episode rows to ``episodes.csv`` (flushed after every batch of rows)."""
+    """Appends episode rows to ``episodes.csv`` (flushed after every batch of rows).
 
-    def __init__(self, path: str | Path, reward_terms: Iterable[str]) -> None:
+    ``fresh``: start the file anew (header only) even if it exists: a new run in a folder that a
+    killed run left without a checkpoint must not keep (and later duplicate) that run's rows.
+    """
+
+    def __init__(self, path: str | Path, reward_terms: Iterable[str], *, fresh: bool = False) -> None:
         self.path = Path(path)
         self.columns = episode_columns(reward_terms)
-        if not self.path.exists():
+        if fresh or not self.path.exists():
             atomic_write_bytes(self.path, (",".join(self.columns) + "\n").encode())
         else:
             with open(self.path, newline="") as f:
@@ -204,14 +250,26 @@ class EpisodeLog:
             if header != self.columns:
                 raise ValueError(f"{self.path}: header {header} does not match {self.columns}")
 
-    def truncate_after(self, global_step: int) -> None:
-        """Drop rows logged after ``global_step`` (an interrupted run's episodes past its last checkpoint)."""
+    def truncate_after(self, global_step: int) -> int:
+        """Drop rows logged after ``global_step`` (an interrupted run's episodes past its last checkpoint).
+
+        Also drops a torn last line: a run killed inside :meth:`append` can leave the start of a row
+        without its newline, e.g. ``12`` of ``1234,0,...``, whose cut first field would otherwise
+        pass for an early step and stay, and the next append would run on from it. Rows are only
+        ever complete when they end in a newline (every row is written with one). Returns the number
+        of rows kept.
+        """
         with open(self.path, newline="") as f:
-            rows = list(csv.reader(f))
-        kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= global_step]
+            text = f.read()
+        lines = text.split("\n")
+        lines.pop()  # "" after the last newline, or the torn (unterminated) last line
+        rows = list(csv.reader(lines))
+        width = len(self.columns)
+        kept = [rows[0]] + [r for r in rows[1:] if len(r) == width and int(r[0]) <= global_step]
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerows(kept)
         atomic_write_bytes(self.path, buf.getvalue().encode())
+        return len(kept) - 1
 
     def append(self, rows: Iterable[Mapping[str, Any]]) -> None:
         """Append rows given as dicts keyed by column name."""

@@ -79,13 +79,16 @@ class Trainer:
         self._needs_reset_seed: int | None = int(self.rng.integers(2**31 - 1))
         self.run_dir = None if run_dir is None else Path(run_dir)
         self._writer = None
+        self._start_step = 0  # global_step this process started from (0, or the resumed checkpoint's)
         self._episode_log: runs.EpisodeLog | None = None
         if self.run_dir is not None and not _resuming:
             if runs.list_checkpoints(self.run_dir):
                 raise ValueError(f"run_dir {self.run_dir} already has checkpoints; use Trainer.resume")
             self.run_dir.mkdir(parents=True, exist_ok=True)
+            runs.remove_stale_temp_files(self.run_dir)
             runs.write_run_config(self.run_dir, self.resolved_config())
-            self._episode_log = runs.EpisodeLog(self.run_dir / "episodes.csv", config.reward_terms)
+            # fresh=True: rows a killed, never-checkpointed run left here belong to no checkpoint.
+            self._episode_log = runs.EpisodeLog(self.run_dir / "episodes.csv", config.reward_terms, fresh=True)
 
     # ------------------------------------------------------------------ public API
     @property
@@ -165,10 +168,15 @@ class Trainer:
         self = cls(envs, config, run_dir, run_config=data["run_config"], extra_state_fn=extra_state_fn,
                    load_extra_state_fn=load_extra_state_fn, _resuming=True)
         self._load_state(data, path)
+        self._start_step = self.global_step
         run_dir.mkdir(parents=True, exist_ok=True)
+        runs.remove_stale_temp_files(run_dir)  # e.g. the temp file of a checkpoint whose write was killed
         runs.write_run_config(run_dir, self.resolved_config())
         self._episode_log = runs.EpisodeLog(run_dir / "episodes.csv", config.reward_terms)
-        self._episode_log.truncate_after(self.global_step)
+        kept = self._episode_log.truncate_after(self.global_step)
+        if kept != self.episodes:
+            warnings.warn(f"resume from {path}: episodes.csv holds {kept} episodes up to step {self.global_step}, "
+                          f"the checkpoint counted {self.episodes}", stacklevel=2)
         return self
 
     def close(self) -> None:
@@ -273,9 +281,11 @@ class Trainer:
         if self._writer is None:
             from torch.utils.tensorboard import SummaryWriter  # imported lazily: it is slow to import
             assert self.run_dir is not None
-            # purge_step drops events an interrupted run wrote after the checkpoint we resumed from.
-            purge = self.global_step + 1 if self.global_step else None
-            self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=purge)
+            # purge_step drops events an interrupted run wrote after the checkpoint we resumed from (or, in
+            # a fresh run, any that a killed never-checkpointed run left). It must be that checkpoint's step
+            # + 1, not the current one: the writer is made lazily, after this process's first update, whose
+            # step a run killed while checkpointing that same update has already logged.
+            self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self._start_step + 1)
         return self._writer
 
 
