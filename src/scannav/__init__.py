@@ -2,7 +2,8 @@
 
 Importing the package registers the Gymnasium ids ``ScanNav-Static-v0``,
 ``ScanNav-Dynamic-v0``, ``ScanNav-Unknown-v0``, ``ScanNav-Tiny-v0``,
-``ScanNav-Corridor-v0`` and ``ScanNav-Slalom-v0`` (:data:`COURSE_IDS`);
+``ScanNav-Corridor-v0`` and ``ScanNav-Slalom-v0`` (:data:`COURSE_IDS`), and
+``ScanNav-Procgen-v0`` (a new generated course every episode, :mod:`scannav.env.procgen_env`);
 ``gymnasium.make_vec(id, num_envs)`` builds the native batched vector env.
 
 Layout: ``world/`` → ``sensors/`` → ``perception/`` → ``env/`` → ``agent/`` →
@@ -37,6 +38,12 @@ def _register() -> None:
             kwargs={"course": course},
             disable_env_checker=False,
         )
+    if PROCGEN_ID not in gymnasium.registry:
+        gymnasium.register(id=PROCGEN_ID, entry_point="scannav.env.procgen_env:ProcgenEnv",
+                           vector_entry_point="scannav.env.procgen_env:ProcgenVectorEnv", disable_env_checker=False)
 
+
+PROCGEN_ID = "ScanNav-Procgen-v0"
+"""Gymnasium id of the env on generated courses."""
 
 _register()

@@ -18,7 +18,8 @@ def register(sub) -> None:
     t = sub.add_parser("train", help="train SCAN with PPO (paper §3)", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("--course", default="static",
-                   help="course to train on: static, dynamic, unknown, tiny, corridor or a YAML path (default: static)")
+                   help="course to train on: static, dynamic, unknown, tiny, corridor, a YAML path, or procgen "
+                        "(a generated course per episode, see the procgen options; default: static)")
     t.add_argument("--obs", default="rgbd", choices=["depth", "rgb", "rgbd"], help="observation mode (default: rgbd)")
     t.add_argument("--total-steps", type=int, default=1_000_000, help="env steps over all envs (default: 1e6)")
     t.add_argument("--envs", type=int, default=16, help="parallel envs in the native vector env (default: 16)")
@@ -49,6 +50,20 @@ def register(sub) -> None:
                    help="bfloat16 autocast of the conv trunks while training (default: off; auto = where the CPU has native bf16)")
     t.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: from the route length)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (log lines instead)")
+    g = t.add_argument_group("procgen (with --course procgen)")
+    g.add_argument("--difficulty", type=float, default=0.5, help="difficulty in [0, 1] of generated courses, "
+                   "the curriculum's start (default: 0.5)")
+    g.add_argument("--curriculum", action="store_true", help="raise/lower the difficulty by success rate "
+                   "(> 70%%: +0.05, < 60%%: -0.05, per 200 episodes)")
+    g.add_argument("--pool", type=int, default=64, help="courses in the refreshed pool; 0 = a new course every "
+                   "episode (default: 64)")
+    g.add_argument("--refresh-every", type=int, default=4, help="finished episodes between replacing the "
+                   "pool's oldest course (default: 4)")
+    g.add_argument("--mix", default="", help="comma-separated fixed courses also flown, e.g. static,dynamic")
+    g.add_argument("--mix-prob", type=float, default=0.0, help="share of episodes on the --mix courses (default: 0)")
+    g.add_argument("--noise-dr", action="store_true", help="camera noise with parameters drawn per episode "
+                   "(domain randomisation, paper §6.2)")
+    g.add_argument("--course-seed", type=int, default=None, help="course stream seed, 0..9 (default: --seed)")
     t.set_defaults(func=cmd_train)
 
 
@@ -65,6 +80,17 @@ def build_train_config(args):
                        checkpoint_every_updates=args.checkpoint_every, ppo=ppo)
 
 
+def build_procgen_config(args):
+    """ProcgenEnvConfig from the CLI arguments (ValueError naming the bad option)."""
+    from ..env.procgen_env import ProcgenEnvConfig
+
+    mix = tuple(c for c in args.mix.split(",") if c)
+    return ProcgenEnvConfig(seed=args.seed if args.course_seed is None else args.course_seed,
+                            difficulty=args.difficulty, pool_size=args.pool, refresh_every_episodes=args.refresh_every,
+                            mix_courses=mix, mix_prob=args.mix_prob, curriculum=args.curriculum,
+                            noise_randomisation=args.noise_dr)
+
+
 def cmd_train(args) -> int:
     from ..env.config import EnvConfig
     from ..env.starts import StartConfig
@@ -77,5 +103,6 @@ def cmd_train(args) -> int:
     else:
         check_new_run(run_dir)
         env_cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start))
-        trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args))
+        trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args),
+                              build_procgen_config(args) if args.course == "procgen" else None)
     return train_loop(trainer, run_dir, no_progress=args.no_progress)

@@ -151,7 +151,11 @@ class TaskBatch:
         for sm, flag in zip(self.samplers, state["next_css"]):
             sm._next_css = bool(flag)
         self.css_table.load_state_dict(state["css"])
+        # Re-render the current frame without consuming the noise generator: the continuation must draw
+        # the same noise as the uninterrupted run (the observation itself is restored by the collector).
+        saved = self.rngs[0].bit_generator.state
         self.render()
+        self.rngs[0].bit_generator.state = saved
 
     def _potential(self, pos_world_m: np.ndarray) -> np.ndarray:
         """Motivation potential (metres of route progress, less the off-route penalty) per position."""

@@ -16,11 +16,21 @@ from pathlib import Path
 from ..configio import config_from_dict, config_to_dict
 
 
-def make_envs(course: str, env_cfg, num_envs: int):
-    """The native vector env, and the hooks that put its full state into checkpoints."""
-    from ..env.vector_env import ScanNavVectorEnv
+PROCGEN = "procgen"
+"""The ``course`` name that trains on generated courses (:mod:`scannav.env.procgen_env`)."""
 
-    venv = ScanNavVectorEnv(course, num_envs=num_envs, config=env_cfg)
+
+def make_envs(course: str, env_cfg, num_envs: int, procgen=None):
+    """The native vector env (on generated courses when ``course == "procgen"``, configured by ``procgen``,
+    a :class:`~scannav.env.procgen_env.ProcgenEnvConfig`), and the hooks that put its full state into checkpoints."""
+    if course == PROCGEN:
+        from ..env.procgen_env import ProcgenVectorEnv
+
+        venv = ProcgenVectorEnv(num_envs, config=env_cfg, procgen=procgen)
+    else:
+        from ..env.vector_env import ScanNavVectorEnv
+
+        venv = ScanNavVectorEnv(course, num_envs=num_envs, config=env_cfg)
 
     def load(extra: dict) -> bool:
         if "env_state" not in extra:
@@ -39,14 +49,20 @@ def check_new_run(run_dir: Path) -> None:
         raise ValueError(f"run {run_dir} already exists; pass --resume to continue it or choose another --name")
 
 
-def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg):
+def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg, procgen=None):
     """A :class:`~scannav.agent.trainer.Trainer` for a fresh run in ``run_dir`` (see :func:`check_new_run`)."""
     from ..agent.trainer import Trainer
 
     check_new_run(run_dir)
-    venv, save_fn, load_fn = make_envs(course, env_cfg, num_envs)
-    return Trainer(venv, train_cfg, run_dir,
-                   run_config={"course": course, "num_envs": num_envs, "env": config_to_dict(env_cfg)},
+    if course == PROCGEN and procgen is None:
+        from ..env.procgen_env import ProcgenEnvConfig
+
+        procgen = ProcgenEnvConfig()
+    venv, save_fn, load_fn = make_envs(course, env_cfg, num_envs, procgen)
+    run_config = {"course": course, "num_envs": num_envs, "env": config_to_dict(env_cfg)}
+    if course == PROCGEN:
+        run_config["procgen"] = config_to_dict(procgen)
+    return Trainer(venv, train_cfg, run_dir, run_config=run_config,
                    extra_state_fn=save_fn, load_extra_state_fn=load_fn)
 
 
@@ -61,7 +77,12 @@ def resume_trainer(run_dir: Path, total_env_steps: int, torch_threads: int | Non
         raise ValueError(f"--resume: no checkpoint in {run_dir}")
     cfg = runs.read_run_config(run_dir)
     env_cfg = config_from_dict(EnvConfig, cfg["env"], where=f"{run_dir}/config.json: env")
-    venv, save_fn, load_fn = make_envs(cfg["course"], env_cfg, int(cfg["num_envs"]))
+    procgen = None
+    if cfg["course"] == PROCGEN:
+        from ..env.procgen_env import ProcgenEnvConfig
+
+        procgen = config_from_dict(ProcgenEnvConfig, cfg.get("procgen", {}), where=f"{run_dir}/config.json: procgen")
+    venv, save_fn, load_fn = make_envs(cfg["course"], env_cfg, int(cfg["num_envs"]), procgen)
     return Trainer.resume(venv, run_dir, total_env_steps=total_env_steps, torch_threads=torch_threads,
                           extra_state_fn=save_fn, load_extra_state_fn=load_fn)
 
