@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
@@ -11,6 +12,7 @@ from gymnasium import spaces
 
 from ..world.course import Course
 from ..world.course_yaml import load_course
+from ..world.world import as_real_array
 from . import rewards as R
 from .config import EnvConfig
 from .core import StepOut, TaskBatch
@@ -80,7 +82,13 @@ class ScanNavEnv(gym.Env):
     forward step of ``[min_forward_step_m, max_forward_step_m]`` along the new
     heading, rotation to a yaw change of ``±max_yaw_step_rad`` (positive = left),
     elevation to ``±max_climb_step_m`` (positive = up). Out-of-range values are
-    clipped; NaN/inf or a wrong shape raise ``ValueError`` and change nothing.
+    clipped. Any array-like of 3 real numbers is taken: numpy arrays of
+    float, int or bool dtype, and lists or tuples of numbers (as
+    ``Box.sample()`` output, a policy's float32 output or ``[1.0, 0.0, 0.0]``).
+    NaN/inf, another shape (no broadcasting: ``(1, 3)`` is refused), a
+    complex, string or other non-real dtype, and sequences holding anything
+    but real numbers raise ``ValueError`` naming the problem, before anything
+    changes: the next valid step is exactly as if the bad call never happened.
 
     ## Observation Space
     ``Dict`` with, depending on ``obs_mode``, ``rgb``: ``Box(0, 255, (H, W, 3), uint8)``
@@ -99,6 +107,10 @@ class ScanNavEnv(gym.Env):
     ``start.mode``: ``"D"`` the course start; ``"RSP"`` a random collision-free
     pose along the course; ``"CSS"`` alternating RSP and the route subset of
     minimum CSS value (paper §3.1). Movers are re-drawn along their paths.
+    ``reset(options=...)`` takes ``start_pos_world_m`` (3 finite numbers inside
+    the course bounds) and, with it, ``start_yaw_rad`` (default: the course
+    start heading). Other keys, a non-dict, or bad values raise ``ValueError``
+    before anything changes (a bad seed: Gymnasium's ``error.Error``, likewise).
 
     ## Episode End
     ``terminated`` on an onboard collision (obstacle distance below
@@ -139,29 +151,44 @@ class ScanNavEnv(gym.Env):
         self._path: list[np.ndarray] = []
         self._topview = None
 
+    RESET_OPTIONS = ("start_pos_world_m", "start_yaw_rad")
+    """Keys :meth:`reset` takes in ``options``."""
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        start = self._start_from_options(options)  # validated before anything changes
+        super().reset(seed=seed)  # a bad seed raises gymnasium.error.Error here, still before any change
         if seed is not None:
             self.task.seed(0, seed)
-        start = None
-        if options:
-            unknown = set(options) - {"start_pos_world_m", "start_yaw_rad"}
-            if unknown:
-                raise ValueError(f"reset options: unknown keys {sorted(unknown)}")
-            if "start_pos_world_m" in options:
-                pos = np.asarray(options["start_pos_world_m"], dtype=np.float64)
-                if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-                    raise ValueError(f"reset options: start_pos_world_m must be 3 finite numbers, got {pos!r}")
-                start = StartState(pos, float(options.get("start_yaw_rad", self.course.start.yaw_rad)), "D", -1)
         self.task.reset(0, start)
         self.task.render()
         self._path = [self.task.world.pos_world_m[0].copy()]
         return self.task.observation(0), reset_info(self.task, 0)
 
+    def _start_from_options(self, options) -> StartState | None:
+        """The start pose asked for in reset ``options`` (None: sample one), or ValueError naming the problem."""
+        if options is None:
+            return None
+        if not isinstance(options, Mapping):
+            raise ValueError(f"reset options must be a dict or None, got {type(options).__name__}")
+        unknown = [k for k in options if k not in self.RESET_OPTIONS]
+        if unknown:
+            raise ValueError(f"reset options: unknown keys {', '.join(sorted(map(repr, unknown)))}; "
+                             f"known: {list(self.RESET_OPTIONS)}")
+        if "start_pos_world_m" not in options:
+            if "start_yaw_rad" in options:
+                raise ValueError("reset options: start_yaw_rad needs start_pos_world_m")
+            return None
+        pos = as_real_array(options["start_pos_world_m"], (3,), "reset options: start_pos_world_m")
+        if not self.course.bounds.contains(pos):
+            raise ValueError(f"reset options: start_pos_world_m {pos.tolist()} is outside the course bounds "
+                             f"{list(self.course.bounds.lo_m)}..{list(self.course.bounds.hi_m)}")
+        yaw = self.course.start.yaw_rad
+        if "start_yaw_rad" in options:
+            yaw = as_real_array(options["start_yaw_rad"], (), "reset options: start_yaw_rad")
+        return StartState(pos.copy(), float(yaw), "D", -1)
+
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (3,):
-            raise ValueError(f"action must have shape (3,), got {a.shape}")
+        a = as_real_array(action, (3,), "action")  # ValueError before anything changes
         out = self.task.step(a[None])
         info = step_info(self.task, out, 0)
         self._path.append(self.task.world.pos_world_m[0].copy())

@@ -14,6 +14,7 @@ final observation and info are in ``info["final_obs"]`` / ``info["final_info"]``
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
@@ -22,6 +23,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..world.course import Course
+from ..world.world import as_real_array
 from . import rewards as R
 from .config import EnvConfig
 from .core import TaskBatch
@@ -54,13 +56,17 @@ class ScanNavVectorEnv(VectorEnv):
         """The CSS statistics shared by the N envs."""
         return self.task.css_table
 
-    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Reset all N envs; ``seed`` an int (env i gets ``seed + i``) or a list of N ints/None.
+
+        Bad seeds or any options raise ValueError before any env is touched.
+        """
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"ScanNavVectorEnv.reset: options must be a dict or None, got {type(options).__name__}")
         if options:
-            raise ValueError(f"ScanNavVectorEnv.reset takes no options, got {sorted(options)}")
+            raise ValueError(f"ScanNavVectorEnv.reset takes no options, got {', '.join(sorted(map(repr, options)))}")
         if seed is not None:
-            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"reset: expected {self.num_envs} seeds, got {len(seeds)}")
+            seeds = self._check_seeds(seed)
             for i, s in enumerate(seeds):
                 self.task.seed(i, s)
         for i in range(self.num_envs):
@@ -68,10 +74,27 @@ class ScanNavVectorEnv(VectorEnv):
         self.task.render()
         return self._obs(), self._pose_info()
 
+    def _check_seeds(self, seed) -> list[int | None]:
+        def ok(s) -> bool:
+            return isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_)) and s >= 0
+
+        if ok(seed):
+            return [int(seed) + i for i in range(self.num_envs)]
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            raise ValueError(f"reset: seed must be non-negative, got {seed}")
+        if not isinstance(seed, (list, tuple, np.ndarray)):
+            raise ValueError(f"reset: seed must be a non-negative int or a list of {self.num_envs} of them "
+                             f"(or None), got {type(seed).__name__}")
+        seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"reset: expected {self.num_envs} seeds, got {len(seeds)}")
+        bad = [(i, s) for i, s in enumerate(seeds) if s is not None and not ok(s)]
+        if bad:
+            raise ValueError(f"reset: seeds must be non-negative ints or None, got {bad[0][1]!r} for env {bad[0][0]}")
+        return [None if s is None else int(s) for s in seeds]
+
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 3):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")
+        a = as_real_array(actions, (self.num_envs, 3), "actions")  # ValueError before anything changes
         out = self.task.step(a)
         info: dict[str, Any] = {f"reward/{t}": out.terms[t].copy() for t in R.TERMS}
         info.update(collision=out.collision.copy(), crash=out.crash.copy(), success=out.success.copy(),

@@ -15,6 +15,7 @@ paper §3 (perception); both are reported by the env.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +33,54 @@ One drone-action costs a few microseconds, so for small batches the thread
 hand-off costs more than it saves, and on shared cores it is far worse: measured
 here (2 cores, load ~7, omp threading layer, dynamic course) B=16 took 0.09 ms
 serial vs ~20 ms median threaded; B=256 0.8 ms serial vs 0.55 ms best-case threaded."""
+
+
+_REAL_KINDS = "biuf"
+"""numpy dtype kinds accepted as actions: bool, signed and unsigned integers, floats."""
+
+
+def as_real_array(actions, shape: tuple[int, ...], what: str = "actions", check_finite: bool = True) -> np.ndarray:
+    """``actions`` (or any ``what``) as a C-contiguous float64 array of ``shape``, or ValueError naming what is wrong.
+
+    Accepted: any array-like of real numbers (numpy arrays of bool, int or float
+    dtype, and lists/tuples of Python or numpy numbers; an object array whose
+    elements are all real numbers counts as one). Rejected, before anything is
+    touched: another shape (no broadcasting, no squeezing), complex, string,
+    bytes, datetime or structured dtypes (even a complex array with zero
+    imaginary part: numpy would drop it with a warning), objects that are not
+    real numbers (None, str, dicts, nested sequences), ragged sequences, values
+    beyond float64, and, with ``check_finite``, NaN or inf. Out-of-range finite
+    values are valid (the world clips them to [-1, 1]).
+    """
+    a = actions
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        if a.shape != shape:
+            raise ValueError(f"{what} must have shape {shape}, got {a.shape}")
+    else:
+        kind = "a real number" if shape == () else f"an array-like of real numbers with shape {shape}"
+        if a is None or isinstance(a, (str, bytes, bytearray, dict, set, frozenset)):
+            raise ValueError(f"{what} must be {kind}, got {type(a).__name__}")
+        try:
+            arr = np.asarray(a)
+        except (TypeError, ValueError, OverflowError) as e:
+            raise ValueError(f"{what} must be {kind} (rectangular): {e}") from None
+        if arr.dtype.kind == "O" and arr.ndim == 0 and not isinstance(arr.item(), (numbers.Real, np.bool_)):
+            raise ValueError(f"{what} must be {kind}, got {type(arr.item()).__name__}")
+        if arr.dtype.kind != "O" and arr.dtype.kind not in _REAL_KINDS:
+            raise ValueError(f"{what} must hold real numbers (bool, int or float), got dtype {arr.dtype}")
+        if arr.shape != shape:
+            raise ValueError(f"{what} must have shape {shape}, got {arr.shape}")
+        if arr.dtype.kind == "O":
+            for x in arr.flat:
+                if not isinstance(x, (numbers.Real, np.bool_)):
+                    raise ValueError(f"{what} must hold real numbers, got an element of type {type(x).__name__}")
+        try:
+            a = np.asarray(arr, dtype=np.float64, order="C")  # (ascontiguousarray would make 0-d 1-d)
+        except (TypeError, ValueError, OverflowError) as e:
+            raise ValueError(f"{what} has a value outside the float64 range: {e}") from None
+    if check_finite and not np.isfinite(a).all():
+        raise ValueError(f"{what} contains NaN or inf: {np.array2string(a, threshold=12)}")
+    return a
 
 
 @dataclass(frozen=True)
@@ -153,18 +202,13 @@ class WorldBatch:
         ``trace=True`` also records every substep (:class:`FlightTrace`);
         ``brute_force=True`` disables the broad phase and the free-space
         certificate (every primitive at every substep; a reference for tests).
-        A malformed action (shape, NaN, inf) raises ValueError and changes nothing.
+        A malformed action (shape, dtype, NaN, inf; see :func:`as_real_array`) raises
+        ValueError and changes nothing.
         A crashed drone stays at its contact point with zero velocity; stepping it
         again reports the contact again, so reset it (the env does) before flying on.
         """
-        a = actions
-        if not (type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous):
-            try:
-                a = np.ascontiguousarray(a, dtype=np.float64)
-            except (TypeError, ValueError) as e:
-                raise ValueError(f"actions must be a numeric ({self.n}, 3) array: {e}") from None
-        if a.shape != (self.n, 3):
-            raise ValueError(f"actions has shape {a.shape}, expected ({self.n}, 3)")
+        # Finiteness is left to the kernel, which checks every action before it touches any state.
+        a = as_real_array(actions, (self.n, 3), "actions", check_finite=False)
         b, s, m = self.n, self.cfg.flight.substeps, self.movers.m
         # Plain (non-frozen, slotted) dataclass and np.empty: the kernel writes every entry,
         # and a frozen 7-field init alone cost ~5 us per step.
@@ -183,7 +227,8 @@ class WorldBatch:
                res.waypoint_world_m, res.waypoint_yaw_rad, res.crashed, res.out_of_bounds, res.contact_prim,
                res.path_m, trace, *tr)
         if rc != 0:
-            raise ValueError("actions contains NaN or inf")
+            rows = np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()
+            raise ValueError(f"actions contains NaN or inf (rows {rows}): {np.array2string(a, threshold=12)}")
         return res
 
     def mover_offsets_m(self) -> np.ndarray:
@@ -217,12 +262,7 @@ class World:
 
     def step(self, action: np.ndarray, trace: bool = False) -> StepResult:
         """One action (3,) = (gas, rotation, elevation); the result arrays keep their batch axis of 1."""
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"action must be a numeric (3,) array: {e}") from None
-        if a.shape != (3,):
-            raise ValueError(f"action has shape {a.shape}, expected (3,)")
+        a = as_real_array(action, (3,), "action")
         return self.batch.step(a.reshape(1, 3), trace=trace)
 
     @property
