@@ -250,3 +250,20 @@ def test_training_course_seeds_never_reach_the_test_seeds():
 def test_bad_procgen_env_config(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ProcgenEnvConfig(**kwargs)
+
+
+def test_cli_generate_show_and_bad_input(tmp_path, capsys):
+    from scannav.cli import main
+
+    out = tmp_path / "c.yaml"
+    assert main(["courses", "generate", "--seed", "21", "--difficulty", "0.4", "--out", str(out)]) == 0
+    assert "&id" not in out.read_text()  # plain YAML, no anchors
+    a, b = generate_course(21, 0.4), load_course(out)
+    np.testing.assert_array_equal(a.geometry.center_m, b.geometry.center_m)
+    png = tmp_path / "c.png"
+    assert main(["courses", "show", str(out), "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["courses", "generate", "--seed", "1", "--difficulty", "1.5", "--out", str(tmp_path / "x.yaml")]) == 2
+    assert "difficulty" in capsys.readouterr().err
+    assert main(["courses", "generate", "--seed", "1", "--out", str(tmp_path / "no" / "x.yaml")]) == 2
+    assert not (tmp_path / "x.yaml").exists() and not list(tmp_path.glob(".*.tmp"))

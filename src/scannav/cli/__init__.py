@@ -1,4 +1,4 @@
-"""``scannav`` command line: demo, export-mjcf, train, eval, plot, play, export, ros.
+"""``scannav`` command line: demo, export-mjcf, courses, train, eval, plot, play, export, ros.
 
 Each sub-command lives in its own module of this package and is imported
 lazily, so ``scannav --help`` is instant and a missing optional component only
@@ -19,10 +19,10 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("demo", "mjcf", "train", "eval", "export", "ship", "ablate", "report", "ros")
+COMMANDS = ("demo", "mjcf", "courses", "train", "eval", "export", "ship", "ablate", "report", "ros")
 """Sub-command modules of :mod:`scannav.cli`, in ``scannav --help`` order; each has ``register(sub)``.
 
-demo: ``demo``; mjcf: ``export-mjcf``; train: ``train``; eval: ``watch``,
+demo: ``demo``; mjcf: ``export-mjcf``; courses: ``courses generate|show|list``; train: ``train``; eval: ``watch``,
 ``eval``, ``plot``, ``play``; export: ``export``; ship: ``ship``; ablate:
 ``ablate``; report: ``report``; ros: ``ros node|sim``."""
 

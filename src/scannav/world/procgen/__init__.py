@@ -1,0 +1,154 @@
+"""Procedurally generated courses: a chain of modules along a route built by construction.
+
+The paper trains on one hand-built course and tests, without further training,
+in an unknown building (§4.2, §6.1). A policy only transfers to what it has
+seen, so this generator draws as many courses as you like from the paper's whole
+element vocabulary (§4.1: trees with crowns at different heights, window walls,
+straight and curved pipes, nets with a gap above, below or at the side, moving
+walls and rising and falling nets) plus pillars, half walls, crates and building
+interiors (corridors with doors to dead-end side rooms, L- and U-turns,
+staircases up and down between storeys with slabs and stairwells, ceilings).
+
+How a course is built
+---------------------
+A turtle walks the plan: each *module* is a rectangular cell in its own local
+frame (``u`` along the module's heading, ``v`` to its left, ``z`` up from the
+module's floor level), placed at the turtle's pose (headings are multiples of
+90 deg, so footprints and areas stay axis-aligned). A module writes its route
+through the cell first and then places its obstacles around that route with
+rejection sampling on the exact signed distance, so the route keeps at least
+``ProcgenConfig.clearance_m`` (0.45 m) from everything by construction. The
+framework adds the floor, the side walls, the junction walls between modules
+of different widths or heights, the start wall and the goal wall with the red H
+sign (paper §3). Footprints never overlap, so each module's footprint is one
+*area* (consecutive route sections: the area reward and RSP/CSS work unchanged).
+Course start: the first module's entry; goal: in front of the sign.
+
+The output is a course document in the YAML course format (docs/course_format.md),
+validated by the same checks as :func:`~scannav.world.course_yaml.load_course`
+with the drone radius raised to the clearance, so ``generate_course`` and the
+YAML file written by ``scannav courses generate`` load to the same geometry.
+
+The unknown course is a test, not a template: no module copies its layout.
+Randomness comes only from ``numpy.random.default_rng(seed)``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..course import Course
+from .config import (ALL_MODULES, GAP_MIN_M, OBSTACLE_MODULES, STOREY_M, TOPOLOGY_MODULES, WALL_T_M,
+                     ProcgenConfig, ProcgenError)
+from .layout import _Retry, _build_chain
+from .modules import OBSTACLE_BUILDERS, _Builder, _lerp
+
+__all__ = ["ALL_MODULES", "GAP_MIN_M", "OBSTACLE_MODULES", "STOREY_M", "TOPOLOGY_MODULES", "WALL_T_M",
+           "ProcgenConfig", "ProcgenError", "generate_course", "generate_course_dict", "write_course_yaml"]
+
+MAX_DRAWS = 20
+"""Draws per seed before giving up (each draw that fails validation is redrawn with the next sub-seed)."""
+
+
+def _checked(seed: Any, difficulty: Any, config: ProcgenConfig | None) -> ProcgenConfig:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ProcgenError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(difficulty, bool) or not isinstance(difficulty, (int, float, np.floating)) \
+            or not math.isfinite(difficulty) or not 0.0 <= difficulty <= 1.0:
+        raise ProcgenError(f"difficulty must be a number in [0, 1], got {difficulty!r}")
+    cfg = config or ProcgenConfig()
+    unknown = [m for m in cfg.modules if m not in ALL_MODULES]
+    if unknown:
+        raise ProcgenError(f"unknown modules {unknown} (known: {', '.join(ALL_MODULES)})")
+    if not any(m in OBSTACLE_BUILDERS for m in cfg.modules) and not cfg.modules:
+        raise ProcgenError("modules must name at least one module")
+    if not 1 <= cfg.max_storeys <= 4:
+        raise ProcgenError(f"max_storeys must be in 1..4, got {cfg.max_storeys}")
+    if not 0 <= cfg.min_obstacle_modules <= cfg.max_obstacle_modules <= 20:
+        raise ProcgenError("need 0 <= min_obstacle_modules <= max_obstacle_modules <= 20, got "
+                           f"{cfg.min_obstacle_modules}, {cfg.max_obstacle_modules}")
+    if not 0.33 <= cfg.clearance_m <= 1.0:
+        raise ProcgenError(f"clearance_m must be in [0.33, 1.0] (the drone radius is 0.33 m), got {cfg.clearance_m}")
+    return replace(cfg, difficulty=float(difficulty))
+
+
+def generate_course_dict(seed: int, difficulty: float = 0.5, config: ProcgenConfig | None = None,
+                         name: str | None = None) -> dict[str, Any]:
+    """The validated course document (YAML course format) for ``seed``; see :func:`generate_course`."""
+    doc, _ = _generate(seed, difficulty, config, name)
+    return doc
+
+
+def generate_course(seed: int, difficulty: float = 0.5, config: ProcgenConfig | None = None,
+                    name: str | None = None) -> Course:
+    """A new course, deterministic per ``(seed, difficulty, config)``, validated like a YAML course file.
+
+    The route keeps ``config.clearance_m`` (0.45 m) from all geometry (movers at ``s0``). Raises
+    :class:`ProcgenError` on bad arguments.
+    """
+    _, course = _generate(seed, difficulty, config, name)
+    return course
+
+
+def _generate(seed: int, difficulty: float, config: ProcgenConfig | None, name: str | None
+              ) -> tuple[dict[str, Any], Course]:
+    from ..course_yaml import CourseError, course_from_dict
+    cfg = _checked(seed, difficulty, config)
+    label = name or f"procgen_s{int(seed)}_d{cfg.difficulty:g}"
+    last: Exception | None = None
+    for draw in range(MAX_DRAWS):
+        rng = np.random.default_rng([int(seed), draw, 0x5CA7])
+        b = _Builder(rng, cfg, float(rng.uniform(3.4, _lerp(4.5, 3.8, cfg.difficulty))))
+        try:
+            body = _build_chain(b)
+        except _Retry as e:
+            last = e
+            continue
+        doc = {"name": label, "description": f"Generated by scannav.world.procgen: seed {int(seed)}, "
+                                             f"difficulty {cfg.difficulty:g}, draw {draw}.", **body}
+        if not doc["movers"]:
+            del doc["movers"]
+        try:
+            return doc, course_from_dict(doc, source=f"<procgen seed={int(seed)}>", drone_radius_m=cfg.clearance_m)
+        except CourseError as e:  # a draw whose route came too close to something: redraw
+            last = e
+    raise ProcgenError(f"seed {seed}: no valid course in {MAX_DRAWS} draws (last problem: {last})")
+
+
+class _PlainDumper(yaml.SafeDumper):
+    """Safe YAML without anchors and aliases: shared colour lists are written out in full, for readers."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
+def write_course_yaml(doc: dict[str, Any], path: str | Path) -> Path:
+    """Write a course document (e.g. :func:`generate_course_dict`'s) as a YAML course file, atomically.
+
+    The file loads with :func:`~scannav.world.course_yaml.load_course` to the same geometry. The folder must
+    exist; an existing file is replaced only once the new one is completely written.
+    """
+    out = Path(path)
+    if not out.parent.is_dir():
+        raise ValueError(f"output folder does not exist: {out.parent}")
+    text = ("# Generated by scannav (scannav.world.procgen); the course format is docs/course_format.md.\n"
+            + yaml.dump(doc, Dumper=_PlainDumper, sort_keys=False, default_flow_style=None, width=110))
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out

@@ -1,0 +1,46 @@
+"""Generator settings, names and the shared dimensions of :mod:`scannav.world.procgen`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+GAP_MIN_M = 1.2
+"""Narrowest window, net gap and pipe at difficulty 1, metres: 0.6 m from the route to each side, above
+the onboard detector's 0.45 m collision threshold (paper §3) plus the drone's tracking error."""
+WALL_T_M = 0.2
+"""Thickness of the generated walls, metres."""
+STOREY_M = 3.7
+"""Floor-to-floor height between storeys: 3.5 m of room plus a 0.2 m slab, metres."""
+
+OBSTACLE_MODULES = ("trees", "windows", "pipe", "nets", "pillars", "half_walls", "crates", "movers", "corridor")
+"""Straight obstacle modules the generator draws from (``ProcgenConfig.modules``)."""
+TOPOLOGY_MODULES = ("l_turn", "u_turn", "stairs")
+"""Modules that change the heading or the storey."""
+ALL_MODULES = OBSTACLE_MODULES + TOPOLOGY_MODULES
+"""Every module name ``ProcgenConfig.modules`` accepts."""
+
+
+class ProcgenError(ValueError):
+    """Bad generator arguments."""
+
+
+@dataclass(frozen=True)
+class ProcgenConfig:
+    """Generator settings; ``difficulty`` scales module count, obstacle density and gap tightness."""
+
+    difficulty: float = 0.5
+    """In [0, 1]: 0 = few sparse modules with wide gaps, 1 = many dense modules with tight gaps."""
+    modules: tuple[str, ...] = ALL_MODULES
+    """Module vocabulary to draw from (names from ``ALL_MODULES``)."""
+    min_obstacle_modules: int = 2
+    """Obstacle modules at difficulty 0."""
+    max_obstacle_modules: int = 7
+    """Obstacle modules at difficulty 1."""
+    clearance_m: float = 0.45
+    """Least distance from the route to any geometry (the drone's 0.33 m sphere plus margin), metres."""
+    max_storeys: int = 2
+    """Storeys a course may span (stairs up/down move between them)."""
+    topology_prob: float = 0.35
+    """Chance, before each obstacle module after the first, of a turn or a staircase (scaled up by difficulty)."""
+    movers: bool = True
+    """Whether moving walls and rising/falling nets may appear."""
