@@ -135,10 +135,21 @@ def test_quick_report_end_to_end(inputs, tmp_path, capsys):
     figs = {p.name for p in (out / "reports" / "figures").iterdir()}
     assert figs == {link.rsplit("/", 1)[1] for link in links}, "no stale or unlinked figure"
     # Table 1: one row per trained policy and course plus an untrained row per course; targets computed.
-    rows = [ln for ln in md.splitlines() if re.match(r"\| (static|dynamic|unknown) \| .* \| \*\*\d+%\*\* \|", ln)]
+    table1 = md[md.find(SECTIONS[0]):md.find(SECTIONS[1])]
+    rows = [ln for ln in table1.splitlines()
+            if re.match(r"\| (static|dynamic|unknown) \| .* \| \*\*\d+%\*\* \|", ln)]
     assert len(rows) == len(DEFAULT_ROWS) + 3
     assert "| unknown | static | static |" in md and "| unknown | dynamic | dynamic |" in md
-    assert md.count("untrained (random init)") >= 3
+    assert table1.count("untrained (random init)") >= 3
+    # Generalisation: the specialists on unknown, test courses, static and dynamic, noise off and Kinect-like;
+    # the general policy is not shipped here, so it is listed as such and not drawn.
+    gen = md[md.find(SECTIONS[1]):md.find(SECTIONS[2])]
+    assert "- general: **not shipped yet**" in gen and "Not drawn: the general policy is not shipped yet." in gen
+    assert "- static: flown from `static.pt`; trained on static (unknown is zero-shot)" in gen
+    for policy in ("static", "dynamic"):
+        for course in ("unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic"):
+            for noise in ("off", "kinect"):
+                assert f"| {policy} | {course} | {noise} | {QUICK_EPISODES} | **" in gen, (policy, course, noise)
     assert ">= 90% | not met" in md and ">= 80% | not met" in md and md.count("aim >= 50% | not met") == 2
     assert "0 of 4 targets met" in md
     assert ("Zero-shot on unknown: per the run configs, the static policy was trained on static, the dynamic "

@@ -138,16 +138,23 @@ FAILURE_BIN_M = 2.0
 """Width of the route arc-length bins :func:`failure_sites` counts failed episodes in, metres."""
 
 
-def _add_end_sites(result: EvalResult, records: Sequence[EpisodeRecord], env: ScanNavEnv) -> None:
-    """Record where each episode ended: world position, arc length along the course route, course area."""
+def end_sites(records: Sequence[EpisodeRecord], env: ScanNavEnv) -> list[dict[str, Any]]:
+    """Where each episode of ``records`` (flown in ``env``) ended: ``end_pos_world_m``, ``end_route_s_m``
+    (arc length along the course route), ``end_route_frac`` (that over the route's length) and ``end_area``."""
     ends = np.array([r.path_world_m[-1] for r in records], dtype=np.float64).reshape(-1, 3)
     s_m = env.task.route.project(ends)
     area = env.task.area_index(ends)
     names = [a.name for a in env.course.areas]
-    for e, end, s, a in zip(result.per_episode, ends, s_m, area):
-        e["end_pos_world_m"] = [float(v) for v in end]
-        e["end_route_s_m"] = float(s)
-        e["end_area"] = names[a] if a >= 0 else None
+    length = float(env.task.route.length_m)
+    return [{"end_pos_world_m": [float(v) for v in end], "end_route_s_m": float(s),
+             "end_route_frac": float(s) / length if length > 0 else 0.0,
+             "end_area": names[a] if a >= 0 else None} for end, s, a in zip(ends, s_m, area)]
+
+
+def _add_end_sites(result: EvalResult, records: Sequence[EpisodeRecord], env: ScanNavEnv) -> None:
+    """Record where each episode ended (:func:`end_sites`) in ``result.per_episode``."""
+    for e, site in zip(result.per_episode, end_sites(records, env)):
+        e.update(site)
 
 
 def failure_sites(result: EvalResult, bin_m: float = FAILURE_BIN_M) -> list[tuple[str, int]]:

@@ -2,7 +2,9 @@
 
 Inputs:
 
-- the shipped policies ``<policies>/<name>.pt`` (:mod:`scannav.policies`), flown now;
+- the shipped policies ``<policies>/<name>.pt`` (:mod:`scannav.policies`), flown now; the Generalisation
+  section (:mod:`scannav.reproduce.report.generalisation`) flies ``general``, ``static`` and ``dynamic``
+  from their ``.onnx`` (else ``.pt``) files and lists one not shipped yet;
 - the training logs ``<logs>/<name>/`` (:mod:`scannav.reproduce.report.logs`);
 - the ablation runs ``<logs>/ablation/<scheme>-s<seed>/``, summarised by
   :mod:`scannav.reproduce.ablation.table` and drawn by :mod:`scannav.reproduce.ablation.figure`
@@ -31,6 +33,7 @@ from pathlib import Path
 from typing import Iterator
 
 from .flights import DEFAULT_ROWS, TableRow
+from .generalisation import POLICIES as GENERALISATION_POLICIES
 
 REPORT_NAME = "REPORT.md"
 FIGURES = Path("reports") / "figures"
@@ -39,12 +42,13 @@ QUICK_EPISODES = 3
 """Episodes per Table 1 row in ``--quick`` mode (a smoke test, not a measurement)."""
 SECTIONS = (
     "## 1. Success rate from the start (Table 1)",
-    "## 2. Learning curves",
-    "## 3. Trajectories: untrained vs trained",
-    "## 4. 3-D map of a static episode",
-    "## 5. Ablation",
-    "## 6. Training",
-    "## 7. Changes from the paper and why",
+    "## 2. Generalisation",
+    "## 3. Learning curves",
+    "## 4. Trajectories: untrained vs trained",
+    "## 5. 3-D map of a static episode",
+    "## 6. Ablation",
+    "## 7. Training",
+    "## 8. Changes from the paper and why",
     "## How to regenerate",
 )
 """Section headers of REPORT.md, in order."""
@@ -82,6 +86,12 @@ class ReportConfig:
     """Initialisation seed of the random-init baseline."""
     time_to_target: dict[str, float] = field(default_factory=lambda: {"static": 0.9, "dynamic": 0.8})
     """Run name → success-from-start threshold whose first crossing is reported (issue 7: 90 % on static)."""
+    generalisation_policies: tuple[str, ...] = GENERALISATION_POLICIES
+    """Policies of the Generalisation section (each ``<name>.onnx``, else ``.pt``; one not shipped is listed as
+    "not shipped yet" there, whatever ``allow_missing`` says: the general policy is still training)."""
+    generalisation_episodes: int | None = None
+    """Episodes per Generalisation row (fixed course: seeds 0..N-1; test courses: N courses, one episode each);
+    None: ``episodes``."""
     allow_missing: bool = False
     """Build a partial report from the policies that are shipped, naming the missing ones at the top
     (False: a missing policy is an error, so that a lost file cannot shrink the report unnoticed)."""
@@ -91,6 +101,8 @@ class ReportConfig:
             raise ValueError(f"ReportConfig.episodes must be >= 1, got {self.episodes}")
         if not self.voxel_m > 0:
             raise ValueError(f"ReportConfig.voxel_m must be > 0, got {self.voxel_m}")
+        if self.generalisation_episodes is not None and self.generalisation_episodes < 1:
+            raise ValueError(f"ReportConfig.generalisation_episodes must be >= 1, got {self.generalisation_episodes}")
         if not self.rows:
             raise ValueError("ReportConfig.rows is empty")
         if self.map_course not in {r.course for r in self.rows}:
@@ -204,11 +216,18 @@ def _section_table(cfg: ReportConfig, table) -> list[str]:
             results_markdown([r.result for r in table.rows + list(table.untrained.values())]), "</details>", ""]
 
 
+def _section_generalisation(cfg: ReportConfig, flights: list, specs, tmp: Path) -> list[str]:
+    from .generalisation import section_markdown
+
+    label = str(cfg.policy_dir) if cfg.policy_dir is not None else "src/scannav/policies"
+    return section_markdown(flights, specs, tmp, tmp / FIGURES, SECTIONS[1], label)
+
+
 def _section_curves(cfg: ReportConfig, logs: list, tmp: Path) -> list[str]:
     from ...eval.learning_curves import plot_learning_curves, read_run
     from .logs import plot_success_from_start, time_to_target_markdown
 
-    lines = [SECTIONS[1], "",
+    lines = [SECTIONS[2], "",
              "Training episodes start from RSP/CSS draws (paper §3.1), so their success rate is not Table 1's; "
              "the success from the start is measured separately per checkpoint by `scannav watch` (evals.csv, "
              "validation seeds 10000+, disjoint from the table's).", ""]
@@ -237,7 +256,7 @@ def _section_curves(cfg: ReportConfig, logs: list, tmp: Path) -> list[str]:
 def _section_trajectories(cfg: ReportConfig, table, tmp: Path) -> list[str]:
     from .flights import write_trajectories
 
-    lines = [SECTIONS[2], "",
+    lines = [SECTIONS[3], "",
              "The same seed flown by a random-init network and by the trained policy (paper Figures 11-16): top "
              "view coloured by time, and the XY, XZ and YZ planes. Green dot: start; red cross: end.", ""]
     drawn = write_trajectories(table, cfg.trajectory_courses, tmp / FIGURES)
@@ -256,7 +275,7 @@ def _section_map(cfg: ReportConfig, policies: dict, table, tmp: Path) -> list[st
     voxel = max(cfg.voxel_m, 0.25) if cfg.quick else cfg.voxel_m
     caption, png = write_map3d(policies[row.policy], cfg.map_course, seed, voxel,
                                tmp / FIGURES / f"map3d_{cfg.map_course}.png", cfg.max_steps)
-    return [SECTIONS[3], "",
+    return [SECTIONS[4], "",
             "Depth frames back-projected with the simulator's poses and voxel-fused (the paper uses RTAB-Map; "
             "visualisation only, never used for control). `scannav play POLICY --map3d` also writes the PLY and an "
             "interactive HTML.", "", caption + ".", "", _img(tmp, png, "fused 3-D map with the flown path"), ""]
@@ -264,7 +283,7 @@ def _section_map(cfg: ReportConfig, policies: dict, table, tmp: Path) -> list[st
 
 def _section_ablation(cfg: ReportConfig, tmp: Path) -> list[str]:
     folder = cfg.logs_dir / "ablation"
-    lines = [SECTIONS[4], ""]
+    lines = [SECTIONS[5], ""]
     if not folder.is_dir() or not any(p.is_dir() for p in folder.iterdir()):
         return lines + [f"ablation: not run yet (no runs in {folder}).", ""]
     try:
@@ -313,7 +332,7 @@ def _section_training(logs: list, policies: dict) -> list[str]:
     from .logs import training_markdown
 
     counters = {name: p.counters for name, p in policies.items()}
-    lines = [SECTIONS[5], "",
+    lines = [SECTIONS[6], "",
              "From each run's summary.json; \"Shipped checkpoint step\" is the step counter stored in the shipped "
              "`.pt` itself (it should match the run's env steps).", "",
              training_markdown(logs, counters), "Shipped files:", ""]
@@ -326,7 +345,7 @@ def _section_training(logs: list, policies: dict) -> list[str]:
 
 
 def _section_notes(cfg: ReportConfig) -> list[str]:
-    lines = [SECTIONS[6], ""]
+    lines = [SECTIONS[7], ""]
     if cfg.notes.is_file():
         return lines + [cfg.notes.read_text().rstrip("\n"), ""]
     return lines + [f"_{cfg.notes} is not written yet._", ""]
@@ -352,23 +371,32 @@ def build_report(cfg: ReportConfig, progress: bool = True) -> Path:
     """Fly, plot and write ``<out>/REPORT.md`` and ``<out>/reports/figures/``; returns the REPORT.md path."""
     from tqdm import tqdm
 
+    from ...eval.generalisation import default_specs
     from .flights import fly_table
+    from .generalisation import episodes_to_fly, fly_section, load_section_policies
     from .logs import read_logs
 
     cfg, missing = narrow_to_shipped(cfg)
     policies = _load_policies(cfg)
+    gen_policies = load_section_policies(cfg.policy_dir, cfg.generalisation_policies)
+    specs = default_specs(cfg.generalisation_episodes or cfg.episodes)
     logs = [read_logs(cfg.logs_dir, name) for name in cfg.policy_names]
     n_courses = len({r.course for r in cfg.rows})
     with staged_report(Path(cfg.out_dir)) as tmp:
         with tqdm(total=cfg.episodes * (len(cfg.rows) + n_courses), desc="table 1", unit="ep",
                   dynamic_ncols=True, disable=not progress) as bar:
             table = fly_table(policies, cfg.rows, cfg.episodes, cfg.max_steps, cfg.untrained_seed, bar)
-        md = (_header(cfg) + _missing_banner(missing) + _section_table(cfg, table) + _section_curves(cfg, logs, tmp)
+        with tqdm(total=episodes_to_fly(gen_policies, specs), desc="generalisation", unit="ep",
+                  dynamic_ncols=True, disable=not progress) as bar:
+            flights = fly_section(gen_policies, specs, cfg.max_steps, bar)
+        md = (_header(cfg) + _missing_banner(missing) + _section_table(cfg, table)
+              + _section_generalisation(cfg, flights, specs, tmp) + _section_curves(cfg, logs, tmp)
               + _section_trajectories(cfg, table, tmp) + _section_map(cfg, policies, table, tmp)
               + _section_ablation(cfg, tmp) + _section_training(logs, policies) + _section_notes(cfg)
-              + [SECTIONS[7], "",
+              + [SECTIONS[8], "",
                  "`make report` (= `python -m scannav report`) rebuilds this file and `reports/figures/` from "
-                 "`src/scannav/policies/*.pt`, `reports/logs/` and `reports/notes.md`; `scannav report --quick` "
-                 "is the fast smoke version used by the tests."])
+                 "`src/scannav/policies/*.pt` (the Generalisation section flies the `.onnx` files), `reports/logs/` "
+                 "and `reports/notes.md`; `scannav report --quick` is the fast smoke version used by the tests. "
+                 "Nothing is cached: every row is flown again."])
         (tmp / REPORT_NAME).write_text("\n".join(md) + "\n")
     return Path(cfg.out_dir) / REPORT_NAME
