@@ -26,6 +26,8 @@ from typing import Any, Mapping
 from ..configio import config_from_dict, config_to_dict
 
 ROLLOUT_MODES = ("horizon", "episode")
+DEVICES = ("cpu", "cuda", "auto")
+AMP_MODES = ("off", "bf16", "fp16")
 REWARD_TERMS = ("collision", "area", "goal", "motivation")
 
 
@@ -164,7 +166,18 @@ class TrainConfig:
     (success 0.30 vs 0.85; the other two 0.96 / 0.90 vs 0.86 / 1.0), so it is opt-in until
     measured on the real courses."""
 
+    device: str = "cpu"
+    """Where the learner's PPO update runs: "cpu", "cuda" or "auto" (cuda where torch sees a GPU). Rollouts,
+    checkpoints, export and the ROS node stay on the CPU; on CUDA the update runs on a GPU copy of the model."""
+    amp: str = "off"
+    """Autocast of a CUDA learner's update: "off" (float32), "bf16" or "fp16" (with loss scaling). Ignored,
+    with a warning, when the learner is on the CPU (there TrainConfig.bf16 applies)."""
+
     def __post_init__(self) -> None:
+        if self.device not in DEVICES:
+            raise ValueError(f"TrainConfig.device must be one of {DEVICES}, got {self.device!r}")
+        if self.amp not in AMP_MODES:
+            raise ValueError(f"TrainConfig.amp must be one of {AMP_MODES}, got {self.amp!r}")
         if self.bf16 not in ("auto", "on", "off"):
             raise ValueError(f"TrainConfig.bf16 must be 'auto', 'on' or 'off', got {self.bf16!r}")
         if self.total_env_steps < 1:
@@ -193,3 +206,50 @@ class TrainConfig:
     def from_dict(data: Mapping[str, Any], where: str = "train config") -> "TrainConfig":
         """Inverse of :meth:`to_dict`; unknown or mistyped keys raise ValueError naming the key path."""
         return config_from_dict(TrainConfig, data, where)
+
+
+def resolve_device(name: str):
+    """The torch device for ``TrainConfig.device`` ("auto": cuda if torch sees a GPU, else cpu)."""
+    import torch
+
+    if name not in DEVICES:
+        raise ValueError(f"device must be one of {DEVICES}, got {name!r}")
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda': torch sees no CUDA device here (use 'cpu' or 'auto')")
+    return torch.device(name)
+
+
+@dataclass(frozen=True)
+class RayConfig:
+    """Where the Ray backend's rollout workers run (``scannav train --backend ray``; see agent/ray_backend.py).
+
+    Saved in the run's config.json under ``backend``; a checkpoint continues bit-identically only on the
+    same ``workers`` x ``envs_per_worker`` layout (another layout resumes with fresh episodes)."""
+
+    workers: int = 2
+    """N, rollout worker actors; each holds one vector env and a CPU copy of the policy."""
+    envs_per_worker: int = 8
+    """K, envs in each worker's vector env (the run steps N*K envs)."""
+    address: str | None = None
+    """Ray cluster to join: "auto" (the one ``ray start`` runs here), "HOST:PORT", or None to start a local one."""
+    worker_cpus: float = 1.0
+    """Ray CPUs each worker reserves (fractions allowed); N x this must fit the cluster, or the actors never start."""
+    worker_threads: int = 1
+    """torch and numba threads in each worker (NUMBA_NUM_THREADS, OMP_NUM_THREADS and torch.set_num_threads)."""
+    local_cpus: int | None = None
+    """CPUs of a local Ray instance started with ``address`` None (None: all of this machine's)."""
+    max_worker_restarts: int = 3
+    """How often one rollout may lose its worker and be collected again before training stops with an error."""
+
+    def __post_init__(self) -> None:
+        for name in ("workers", "envs_per_worker", "worker_threads", "max_worker_restarts"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "max_worker_restarts" else 1):
+                raise ValueError(f"RayConfig.{name} must be an integer >= "
+                                 f"{0 if name == 'max_worker_restarts' else 1}, got {v!r}")
+        if not self.worker_cpus > 0:
+            raise ValueError(f"RayConfig.worker_cpus must be > 0, got {self.worker_cpus}")
+        if self.local_cpus is not None and self.local_cpus < 1:
+            raise ValueError(f"RayConfig.local_cpus must be >= 1 or None, got {self.local_cpus}")

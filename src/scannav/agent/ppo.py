@@ -138,10 +138,12 @@ def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: fl
 
 
 def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOBatch, kl_beta: float,
-               cfg: PPOConfig, rng: np.random.Generator) -> UpdateStats:
+               cfg: PPOConfig, rng: np.random.Generator, grad_scaler: torch.amp.GradScaler | None = None
+               ) -> UpdateStats:
     """Run ``cfg.update_epochs`` epochs of minibatch Adam steps; returns the stats, with the adapted β.
 
-    Minibatches are shuffled with ``rng`` (the only randomness).
+    Minibatches are shuffled with ``rng`` (the only randomness). ``grad_scaler``: loss scaling for
+    float16 autocast on CUDA (the caller opens the autocast context); None for float32/bfloat16.
     """
     n = batch.size
     if n == 0:
@@ -157,11 +159,19 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
         for mb in torch.tensor_split(perm, n_mb):
             loss, parts = ppo_loss(model, batch, mb, kl_beta, cfg)
             optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            if grad_scaler is None:
+                loss.backward()
+            else:
+                grad_scaler.scale(loss).backward()
+                grad_scaler.unscale_(optimizer)  # clip the true gradients, not the scaled ones
             # The networks are separate (paper §3), so each gets its own norm budget.
             nn.utils.clip_grad_norm_(policy_params, cfg.max_grad_norm)
             nn.utils.clip_grad_norm_(value_params, cfg.max_grad_norm)
-            optimizer.step()
+            if grad_scaler is None:
+                optimizer.step()
+            else:
+                grad_scaler.step(optimizer)
+                grad_scaler.update()
             for k in sums:
                 sums[k] += parts[k]
             count += 1

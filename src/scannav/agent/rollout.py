@@ -99,6 +99,9 @@ class Rollout:
     truncated: np.ndarray
     valid: np.ndarray
     """(T, N) bool: False for steps an env took after its episode in "episode" mode (never learned from)."""
+    raw_rewards: np.ndarray | None = None
+    """(T, N) float64, the env's rewards before any scaling (``rewards`` is what GAE uses); the Ray
+    backend's learner applies the run's one reward scaler to these."""
 
     def to_batch(self, gamma: float, lam: float) -> PPOBatch:
         """GAE over the rollout, then flatten the valid steps into a :class:`PPOBatch`."""
@@ -192,7 +195,7 @@ class RolloutCollector:
         keys, n = model.obs_keys, self.num_envs
         adim = model.action_dim
         bufs: dict[str, list] = {k: [] for k in ("obs", "act", "logp", "mean", "val", "rew", "nval", "term",
-                                                 "trunc", "valid")}
+                                                 "trunc", "valid", "raw")}
         episodes: list[EpisodeRecord] = []
         finished = np.zeros(n, dtype=bool)
         t = 0
@@ -224,7 +227,7 @@ class RolloutCollector:
             scaled = self.scaler(reward, done) if self.scaler is not None else reward.astype(np.float32)
             for k, v in (("obs", obs_t), ("act", action), ("logp", logp), ("mean", mean),
                          ("val", value.numpy()), ("rew", scaled), ("nval", nval), ("term", term),
-                         ("trunc", trunc), ("valid", valid)):
+                         ("trunc", trunc), ("valid", valid), ("raw", reward)):
                 bufs[k].append(v)
             self.obs = {k: np.array(v, copy=True) for k, v in next_obs.items()}
             if episode_mode:
@@ -241,7 +244,7 @@ class RolloutCollector:
             actions=torch.stack(bufs["act"]), logprobs=torch.stack(bufs["logp"]), means=torch.stack(bufs["mean"]),
             log_std=model.policy.log_std.detach().clone(), values=values, rewards=np.stack(bufs["rew"]),
             next_values=next_values, terminated=np.stack(bufs["term"]), truncated=trunc_all,
-            valid=np.stack(bufs["valid"]),
+            valid=np.stack(bufs["valid"]), raw_rewards=np.stack(bufs["raw"]),
         )
         return rollout, episodes
 

@@ -21,10 +21,22 @@ given), the trainer resets the envs with a seed derived from (seed, update)
 and starts fresh episodes; training continues deterministically but not
 bit-identically to an uninterrupted run. In "episode" rollout mode every
 update starts by resetting the envs, so only the CSS-like state matters.
+
+Rollouts come from a collector: by default a :class:`~scannav.agent.rollout.RolloutCollector`
+over ``envs`` in this process (the local backend, which imports nothing from Ray). The Ray
+backend passes ``collector=`` a :class:`~scannav.agent.ray_backend.RayRolloutCollector` with the
+same interface (and ``envs=None``); see that module.
+
+Learner device (``TrainConfig.device``): on the CPU the one model acts and learns. On CUDA the
+model in ``self.model`` stays on the CPU (rollouts, checkpoints, export) and a copy on the GPU,
+``self.learner``, takes the PPO update (optionally in autocast, ``TrainConfig.amp``); its weights
+are copied back after every update. Checkpoints hold CPU tensors only, so they load on either.
 """
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import time
 import warnings
 from pathlib import Path
@@ -35,7 +47,7 @@ import torch
 from gymnasium.vector import VectorEnv
 
 from .. import runs
-from .config import TrainConfig
+from .config import TrainConfig, resolve_device
 from .networks import ActorCritic
 from .ppo import UpdateStats, ppo_update
 from .rollout import EpisodeRecord, RolloutCollector
@@ -51,11 +63,14 @@ class Trainer:
                  run_config: Mapping[str, Any] | None = None,
                  extra_state_fn: ExtraStateFn | None = None,
                  load_extra_state_fn: LoadExtraStateFn | None = None,
+                 collector: Any = None,
                  _resuming: bool = False) -> None:
         """Build a fresh run. ``run_dir`` None: no files at all (tests, benchmarks).
 
         A fresh run refuses an existing ``run_dir`` that already holds checkpoints (use :meth:`resume`).
         ``run_config`` is any JSON-able dict saved next to the train config (e.g. the env config).
+        ``collector``: where rollouts come from (default: a RolloutCollector over ``envs``; another
+        collector brings its own spaces, and ``envs`` may then be None).
         """
         if not isinstance(config, TrainConfig):
             raise ValueError(f"config must be a TrainConfig, got {type(config).__name__}")
@@ -67,15 +82,32 @@ class Trainer:
         torch.set_num_threads(config.torch_threads)
         torch.manual_seed(config.seed)  # weight init; everything later draws from self.rng
         self.rng = np.random.default_rng(config.seed)
-        self.model = ActorCritic(envs.single_observation_space, envs.single_action_space, config.network)
+        spaces_of = envs if collector is None else collector
+        self.model = ActorCritic(spaces_of.single_observation_space, spaces_of.single_action_space, config.network)
         self.bf16 = config.use_bf16()
         self.model.set_autocast_bf16(self.bf16)  # rollout and update alike, so PPO's ratio starts at 1
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.ppo.learning_rate,
+        self.device = resolve_device(config.device)
+        self.learner = self.model
+        self._amp_dtype: torch.dtype | None = None
+        self._grad_scaler = None
+        if _needs_learner_copy(self.device):
+            self.learner = copy.deepcopy(self.model).to(self.device)
+            if self.device.type == "cuda":
+                self.learner.set_autocast_bf16(False)  # the CPU trunk autocast; CUDA uses TrainConfig.amp
+                if config.amp != "off":
+                    self._amp_dtype = torch.bfloat16 if config.amp == "bf16" else torch.float16
+                if config.amp == "fp16":
+                    self._grad_scaler = torch.amp.GradScaler("cuda")
+        elif config.amp != "off":
+            warnings.warn(f"TrainConfig.amp={config.amp!r} applies to a CUDA learner only; the learner is on "
+                          f"{self.device}, so it runs in float32 (see TrainConfig.bf16 for CPU autocast)", stacklevel=2)
+        self.optimizer = torch.optim.Adam(self.learner.parameters(), lr=config.ppo.learning_rate,
                                           eps=config.ppo.adam_eps)
         self.kl_beta = float(config.ppo.kl_beta_init)
         self.update = 0
         self.episodes = 0
-        self.collector = RolloutCollector(envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward)
+        self.collector = collector if collector is not None else RolloutCollector(
+            envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward)
         self._needs_reset_seed: int | None = int(self.rng.integers(2**31 - 1))
         self.run_dir = None if run_dir is None else Path(run_dir)
         self._writer = None
@@ -135,7 +167,8 @@ class Trainer:
             raise ValueError(f"extra_state_fn must return a dict, got {type(extra).__name__}")
         out = runs.save_checkpoint(path, {
             "train_config": self.config.to_dict(), "run_config": self.run_config,
-            "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict() if self.learner is self.model else _to_cpu(self.optimizer.state_dict()),
             "kl_beta": self.kl_beta,
             "counters": {"update": self.update, "global_step": self.global_step, "episodes": self.episodes},
             "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
@@ -150,10 +183,14 @@ class Trainer:
     def resume(cls, envs: VectorEnv, run_dir: str | Path, *, checkpoint: str | Path | None = None,
                total_env_steps: int | None = None, torch_threads: int | None = None,
                extra_state_fn: ExtraStateFn | None = None,
-               load_extra_state_fn: LoadExtraStateFn | None = None) -> "Trainer":
+               load_extra_state_fn: LoadExtraStateFn | None = None,
+               device: str | None = None, amp: str | None = None, collector: Any = None,
+               run_config_update: Mapping[str, Any] | None = None) -> "Trainer":
         """Continue a run from ``checkpoint`` (default: its newest). The config comes from the checkpoint;
         ``total_env_steps`` may extend it and ``torch_threads`` replace its thread count (bit-identical
-        continuation needs the same count). Episodes logged after the checkpoint are dropped from episodes.csv."""
+        continuation needs the same count), ``device``/``amp`` the learner's. Episodes logged after the
+        checkpoint are dropped from episodes.csv. ``collector`` as in the constructor;
+        ``run_config_update`` replaces keys of the saved run config (e.g. the backend it continues on)."""
         run_dir = Path(run_dir)
         path = Path(checkpoint) if checkpoint is not None else runs.latest_checkpoint(run_dir)
         data = runs.load_checkpoint(path)
@@ -161,12 +198,14 @@ class Trainer:
             config = TrainConfig.from_dict(data["train_config"], where=f"{path}: train_config")
         except ValueError as e:
             raise runs.CheckpointError(str(e)) from e
-        overrides = {k: int(v) for k, v in (("total_env_steps", total_env_steps), ("torch_threads", torch_threads))
-                     if v is not None}
+        overrides: dict[str, Any] = {k: int(v) for k, v in (("total_env_steps", total_env_steps),
+                                                             ("torch_threads", torch_threads)) if v is not None}
+        overrides.update({k: str(v) for k, v in (("device", device), ("amp", amp)) if v is not None})
         if overrides:
             config = TrainConfig.from_dict({**config.to_dict(), **overrides})
-        self = cls(envs, config, run_dir, run_config=data["run_config"], extra_state_fn=extra_state_fn,
-                   load_extra_state_fn=load_extra_state_fn, _resuming=True)
+        run_config = {**data["run_config"], **(run_config_update or {})}
+        self = cls(envs, config, run_dir, run_config=run_config, extra_state_fn=extra_state_fn,
+                   load_extra_state_fn=load_extra_state_fn, collector=collector, _resuming=True)
         self._load_state(data, path)
         self._start_step = self.global_step
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -189,7 +228,9 @@ class Trainer:
     def _load_state(self, data: dict[str, Any], path: Path) -> None:
         try:
             self.model.load_state_dict(data["model"])
-            self.optimizer.load_state_dict(data["optimizer"])
+            if self.learner is not self.model:
+                self.learner.load_state_dict(self.model.state_dict())
+            self.optimizer.load_state_dict(data["optimizer"])  # Adam's state follows its parameters' device
         except (RuntimeError, KeyError, ValueError) as e:
             raise runs.CheckpointError(f"checkpoint {path}: model/optimiser do not fit these envs ({e})") from e
         self.kl_beta = float(data["kl_beta"])
@@ -229,8 +270,18 @@ class Trainer:
         lr = self._lr()
         for g in self.optimizer.param_groups:
             g["lr"] = lr
-        stats = ppo_update(self.model, self.optimizer, rollout.to_batch(p.gamma, p.gae_lambda), self.kl_beta,
-                           p, self.rng)
+        batch = rollout.to_batch(p.gamma, p.gae_lambda)
+        if self.learner is self.model:
+            stats = ppo_update(self.model, self.optimizer, batch, self.kl_beta, p, self.rng)
+        else:
+            amp = (torch.autocast(self.device.type, dtype=self._amp_dtype) if self._amp_dtype is not None
+                   else contextlib.nullcontext())
+            with amp:
+                stats = ppo_update(self.learner, self.optimizer, batch_to(batch, self.device), self.kl_beta, p,
+                                   self.rng, grad_scaler=self._grad_scaler)
+            with torch.no_grad():  # the CPU model acts in the next rollout and is what checkpoints hold
+                for dst, src in zip(self.model.state_dict().values(), self.learner.state_dict().values()):
+                    dst.copy_(src)
         self.kl_beta = stats.kl_beta
         self.update += 1
         self.episodes += len(episodes)
@@ -250,6 +301,9 @@ class Trainer:
              "charts/action_std_mean": float(self.model.policy.log_std.detach().exp().mean()),
              "charts/bf16": float(self.bf16),
              "charts/update": float(self.update), "charts/global_step": float(self.global_step)}
+        extra = getattr(self.collector, "metrics", None)  # e.g. the Ray backend's per-worker rates
+        if extra is not None:
+            m.update(extra())
         if episodes:
             m["episode/return"] = float(np.mean([e.ret for e in episodes]))
             m["episode/length"] = float(np.mean([e.length for e in episodes]))
@@ -287,6 +341,33 @@ class Trainer:
             # step a run killed while checkpointing that same update has already logged.
             self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self._start_step + 1)
         return self._writer
+
+
+def _needs_learner_copy(device: torch.device) -> bool:
+    """Whether the learner is a copy of the acting model (on another device). Tests patch it to True to run
+    the copy path on the CPU, where it must give the same bits as the one-model path."""
+    return device.type != "cpu"
+
+
+def _to_cpu(x: Any) -> Any:
+    """``x`` (an optimiser state dict) with every tensor on the CPU, so a checkpoint loads anywhere."""
+    if isinstance(x, torch.Tensor):
+        return x.detach().cpu()
+    if isinstance(x, dict):
+        return {k: _to_cpu(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return type(x)(_to_cpu(v) for v in x)
+    return x
+
+
+def batch_to(batch, device: torch.device):
+    """A :class:`~scannav.agent.ppo.PPOBatch` with its tensors on ``device``."""
+    import dataclasses
+
+    def mv(v):
+        return {k: t.to(device) for k, t in v.items()} if isinstance(v, dict) else v.to(device)
+
+    return dataclasses.replace(batch, **{f.name: mv(getattr(batch, f.name)) for f in dataclasses.fields(batch)})
 
 
 def load_policy(path: str | Path, observation_space, action_space) -> tuple[ActorCritic, TrainConfig]:

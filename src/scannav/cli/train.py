@@ -5,6 +5,11 @@ episodes.csv and atomic checkpoints (see :mod:`scannav.runs`). Checkpoints
 carry the full env state (every drone, mover, RNG and the CSS table), so
 ``--resume`` continues bit-identically. Ctrl-C or SIGTERM saves a checkpoint
 and exits cleanly.
+
+Backends: ``--backend local`` (default) steps one vector env in this process;
+``--backend ray`` runs ``--workers`` N rollout actors of ``--envs-per-worker`` K
+envs each on a Ray cluster (``--address``) and the learner here, on
+``--device``. See docs/scale.md.
 """
 
 from __future__ import annotations
@@ -50,6 +55,24 @@ def register(sub) -> None:
                    help="bfloat16 autocast of the conv trunks while training (default: off; auto = where the CPU has native bf16)")
     t.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: from the route length)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (log lines instead)")
+    t.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None,
+                   help="learner device (default: auto = cuda where torch sees a GPU, else cpu; with --resume: the "
+                        "run's own). Rollouts, checkpoints and export stay on the CPU")
+    t.add_argument("--amp", choices=("off", "bf16", "fp16"), default=None,
+                   help="autocast of a CUDA learner's update (default: off; ignored on the CPU)")
+    r = t.add_argument_group("backend")
+    r.add_argument("--backend", choices=("local", "ray"), default=None,
+                   help="local: the envs in this process (default); ray: rollout workers as Ray actors "
+                        "(pip install 'scannav[ray]'); with --resume: the run's own")
+    r.add_argument("--workers", type=int, default=None, help="ray: rollout worker actors N (default: 2)")
+    r.add_argument("--envs-per-worker", type=int, default=None,
+                   help="ray: envs K in each worker's vector env (default: --envs / --workers)")
+    r.add_argument("--address", default=None,
+                   help="ray: cluster to join, auto or HOST:PORT (default: start a local Ray instance)")
+    r.add_argument("--worker-cpus", type=float, default=None,
+                   help="ray: CPUs each worker reserves, fractions allowed (default: 1)")
+    r.add_argument("--worker-threads", type=int, default=None,
+                   help="ray: torch/numba threads in each worker (default: 1)")
     g = t.add_argument_group("procgen (with --course procgen)")
     g.add_argument("--difficulty", type=float, default=0.5, help="difficulty in [0, 1] of generated courses, "
                    "the curriculum's start (default: 0.5)")
@@ -57,8 +80,8 @@ def register(sub) -> None:
                    "(> 70%%: +0.05, < 60%%: -0.05, per 200 episodes)")
     g.add_argument("--pool", type=int, default=64, help="courses in the refreshed pool; 0 = a new course every "
                    "episode (default: 64)")
-    g.add_argument("--refresh-every", type=int, default=4, help="finished episodes between replacing the "
-                   "pool's oldest course (default: 4)")
+    g.add_argument("--refresh-every", type=int, default=16, help="finished episodes between replacing the "
+                   "pool's oldest course (default: 16)")
     g.add_argument("--mix", default="", help="comma-separated fixed courses also flown, e.g. static,dynamic")
     g.add_argument("--mix-prob", type=float, default=0.0, help="share of episodes on the --mix courses (default: 0)")
     g.add_argument("--noise-dr", action="store_true", help="camera noise with parameters drawn per episode "
@@ -76,6 +99,7 @@ def build_train_config(args):
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
     return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, bf16=args.bf16,
+                       device=args.device or "auto", amp=args.amp or "off",
                        **({} if args.threads is None else {"torch_threads": args.threads}),
                        checkpoint_every_updates=args.checkpoint_every, ppo=ppo)
 
@@ -91,6 +115,22 @@ def build_procgen_config(args):
                             noise_randomisation=args.noise_dr)
 
 
+def ray_options(args) -> dict:
+    """The RayConfig fields given on the command line (None: not given)."""
+    return {"workers": args.workers, "envs_per_worker": args.envs_per_worker, "address": args.address,
+            "worker_cpus": args.worker_cpus, "worker_threads": args.worker_threads}
+
+
+def build_ray_config(args):
+    """RayConfig for a fresh ``--backend ray`` run (K defaults to --envs / --workers)."""
+    from ..agent.config import RayConfig
+
+    opts = {k: v for k, v in ray_options(args).items() if v is not None}
+    workers = opts.pop("workers", 2)
+    per = opts.pop("envs_per_worker", max(1, args.envs // workers))
+    return RayConfig(workers=workers, envs_per_worker=per, **opts)
+
+
 def cmd_train(args) -> int:
     from ..env.config import EnvConfig
     from ..env.starts import StartConfig
@@ -98,11 +138,15 @@ def cmd_train(args) -> int:
 
     name = args.name or f"{Path(args.course).stem}-{args.obs}-s{args.seed}"
     run_dir = Path(args.runs_dir) / name
+    if args.backend != "ray" and any(v is not None for v in ray_options(args).values()) and not args.resume:
+        raise ValueError("--workers, --envs-per-worker, --address, --worker-cpus and --worker-threads need --backend ray")
     if args.resume:
-        trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads)
+        trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
+                                 device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
         check_new_run(run_dir)
         env_cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start))
         trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args),
-                              build_procgen_config(args) if args.course == "procgen" else None)
+                              build_procgen_config(args) if args.course == "procgen" else None,
+                              ray_cfg=build_ray_config(args) if args.backend == "ray" else None)
     return train_loop(trainer, run_dir, no_progress=args.no_progress)

@@ -5,6 +5,10 @@ episodes.csv and atomic checkpoints (see :mod:`scannav.runs`). Checkpoints
 carry the full env state (every drone, mover, RNG and the CSS table), so a
 resumed run continues bit-identically. :func:`train_loop` turns Ctrl-C or
 SIGTERM into a checkpoint and a clean exit.
+
+Two backends step the envs: "local" (one native vector env in this process, the default; it
+imports nothing from Ray) and "ray" (rollout workers as Ray actors, the learner here; see
+:mod:`scannav.agent.ray_backend`). config.json says which under ``backend`` for Ray runs.
 """
 
 from __future__ import annotations
@@ -49,8 +53,20 @@ def check_new_run(run_dir: Path) -> None:
         raise ValueError(f"run {run_dir} already exists; pass --resume to continue it or choose another --name")
 
 
-def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg, procgen=None):
-    """A :class:`~scannav.agent.trainer.Trainer` for a fresh run in ``run_dir`` (see :func:`check_new_run`)."""
+def _ray_collector(course: str, env_cfg, train_cfg, ray_cfg, procgen):
+    from ..agent.ray_backend import RayRolloutCollector  # the only place the CLI reaches Ray
+
+    return RayRolloutCollector(course, env_cfg, train_cfg, ray_cfg, procgen)
+
+
+def _backend_entry(ray_cfg) -> dict:
+    return {"name": "ray", "workers": ray_cfg.workers, "envs_per_worker": ray_cfg.envs_per_worker}
+
+
+def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg, procgen=None, ray_cfg=None):
+    """A :class:`~scannav.agent.trainer.Trainer` for a fresh run in ``run_dir`` (see :func:`check_new_run`).
+
+    ``ray_cfg`` (a :class:`~scannav.agent.config.RayConfig`): the Ray backend, whose N*K envs replace ``num_envs``."""
     from ..agent.trainer import Trainer
 
     check_new_run(run_dir)
@@ -58,18 +74,35 @@ def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg, p
         from ..env.procgen_env import ProcgenEnvConfig
 
         procgen = ProcgenEnvConfig()
-    venv, save_fn, load_fn = make_envs(course, env_cfg, num_envs, procgen)
+    if ray_cfg is not None:
+        num_envs = ray_cfg.workers * ray_cfg.envs_per_worker
     run_config = {"course": course, "num_envs": num_envs, "env": config_to_dict(env_cfg)}
     if course == PROCGEN:
         run_config["procgen"] = config_to_dict(procgen)
-    return Trainer(venv, train_cfg, run_dir, run_config=run_config,
-                   extra_state_fn=save_fn, load_extra_state_fn=load_fn)
+    if ray_cfg is None:
+        venv, save_fn, load_fn = make_envs(course, env_cfg, num_envs, procgen)
+        return Trainer(venv, train_cfg, run_dir, run_config=run_config,
+                       extra_state_fn=save_fn, load_extra_state_fn=load_fn)
+    collector = _ray_collector(course, env_cfg, train_cfg, ray_cfg, procgen)
+    try:
+        return Trainer(None, train_cfg, run_dir, run_config={**run_config, "backend": _backend_entry(ray_cfg)},
+                       extra_state_fn=collector.extra_state, load_extra_state_fn=collector.load_extra_state,
+                       collector=collector)
+    except BaseException:
+        collector.close()
+        raise
 
 
-def resume_trainer(run_dir: Path, total_env_steps: int, torch_threads: int | None):
+def resume_trainer(run_dir: Path, total_env_steps: int, torch_threads: int | None, *, device: str | None = None,
+                   amp: str | None = None, backend: str | None = None, ray_options: dict | None = None):
     """The :class:`~scannav.agent.trainer.Trainer` of ``run_dir``'s newest checkpoint, its envs rebuilt from
-    config.json (``torch_threads`` None: the run's own)."""
+    config.json (``torch_threads``, ``device``, ``amp`` None: the run's own).
+
+    ``backend`` None: the run's own ("local", or "ray" with its saved workers x envs per worker);
+    ``ray_options``: :class:`~scannav.agent.config.RayConfig` fields that replace the saved ones (None
+    values are ignored). Another backend or layout than the checkpoint's continues with fresh episodes."""
     from .. import runs
+    from ..agent.config import RayConfig
     from ..agent.trainer import Trainer
     from ..env.config import EnvConfig
 
@@ -82,9 +115,36 @@ def resume_trainer(run_dir: Path, total_env_steps: int, torch_threads: int | Non
         from ..env.procgen_env import ProcgenEnvConfig
 
         procgen = config_from_dict(ProcgenEnvConfig, cfg.get("procgen", {}), where=f"{run_dir}/config.json: procgen")
-    venv, save_fn, load_fn = make_envs(cfg["course"], env_cfg, int(cfg["num_envs"]), procgen)
-    return Trainer.resume(venv, run_dir, total_env_steps=total_env_steps, torch_threads=torch_threads,
-                          extra_state_fn=save_fn, load_extra_state_fn=load_fn)
+    saved = cfg.get("backend", {"name": "local"})
+    name = backend or saved.get("name", "local")
+    if name != saved.get("name", "local"):
+        import warnings
+
+        warnings.warn(f"--resume: {run_dir} ran on the {saved.get('name', 'local')} backend and continues on the "
+                      f"{name} backend, with fresh episodes (not bit-identically)", stacklevel=2)
+    common = dict(total_env_steps=total_env_steps, torch_threads=torch_threads, device=device, amp=amp)
+    if name == "local":
+        venv, save_fn, load_fn = make_envs(cfg["course"], env_cfg, int(cfg["num_envs"]), procgen)
+        update = {"backend": {"name": "local"}} if "backend" in cfg else None
+        return Trainer.resume(venv, run_dir, extra_state_fn=save_fn, load_extra_state_fn=load_fn,
+                              run_config_update=update, **common)
+    opts = {k: v for k, v in (ray_options or {}).items() if v is not None}
+    workers = int(opts.pop("workers", saved.get("workers", 1)))
+    per = int(opts.pop("envs_per_worker", saved.get("envs_per_worker", max(1, int(cfg["num_envs"]) // workers))))
+    ray_cfg = RayConfig(workers=workers, envs_per_worker=per, **opts)
+    data_cfg = runs.load_checkpoint(runs.latest_checkpoint(run_dir))["train_config"]
+    from ..agent.config import TrainConfig
+
+    train_cfg = TrainConfig.from_dict(data_cfg, where=f"{run_dir}: train_config")
+    collector = _ray_collector(cfg["course"], env_cfg, train_cfg, ray_cfg, procgen)
+    try:
+        return Trainer.resume(None, run_dir, extra_state_fn=collector.extra_state,
+                              load_extra_state_fn=collector.load_extra_state, collector=collector,
+                              run_config_update={"backend": _backend_entry(ray_cfg),
+                                                 "num_envs": workers * per}, **common)
+    except BaseException:
+        collector.close()
+        raise
 
 
 SHOWN = ("charts/steps_per_s", "episode/return", "episode/success")
@@ -120,8 +180,13 @@ def train_loop(trainer, run_dir: Path, no_progress: bool) -> int:
         bar.close()
         for s, h in old.items():
             signal.signal(s, h)
-        ck = trainer.save_checkpoint()
-        trainer.close()
+        try:
+            ck = trainer.save_checkpoint()
+        finally:
+            trainer.close()
+            close = getattr(trainer.collector, "close", None)  # the Ray backend's workers (the local envs: none)
+            if close is not None:
+                close()
     wall = time.perf_counter() - t0
     why = "interrupted" if stop["flag"] else "finished"
     print(f"{why}: {trainer.global_step} steps, {wall:.0f} s; checkpoint {ck}; run folder {run_dir.resolve()}")
