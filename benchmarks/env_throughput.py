@@ -1,7 +1,10 @@
 """Env throughput: SCAN env steps/s including rendering, onboard detection, rewards and resets.
 
-One env (``ScanNavEnv``) and the native vector env of 16 (``ScanNavVectorEnv``,
-one batched kernel call per step for all 16), on 2 cores. Actions are random
+One env (``ScanNavEnv``), the native vector env of 16 (``ScanNavVectorEnv``,
+one batched kernel call per step for all 16), and the procgen vector env of 16
+(``ProcgenVectorEnv``: every sub-env on its own generated course from a pool of
+64, fresh courses drawn at every reset; issue 14 asks for >= 70% of the
+single-course vector env), on 2 cores. Actions are random
 (as early in training), so episodes end and reset often. The last line printed
 is one JSON object.
 
@@ -46,7 +49,12 @@ def bench_single(course, obs, seconds, rng):
 
 
 def bench_vector(course, obs, n, seconds, rng):
-    venv = ScanNavVectorEnv(course, num_envs=n, obs_mode=obs)
+    if course == "procgen":
+        from scannav.env.procgen_env import ProcgenVectorEnv
+
+        venv = ProcgenVectorEnv(n, obs_mode=obs)  # default ProcgenEnvConfig: a pool of 64 courses
+    else:
+        venv = ScanNavVectorEnv(course, num_envs=n, obs_mode=obs)
     venv.reset(seed=0)
     acts = rng.uniform(-1, 1, (256, n, 3))
     acts[..., 0] = np.abs(acts[..., 0])
@@ -73,13 +81,18 @@ def main() -> None:
     rng = np.random.default_rng(0)
     sps_1, ep_1 = bench_single(args.course, args.obs, seconds, rng)
     sps_n, ep_n = bench_vector(args.course, args.obs, args.envs, seconds, rng)
+    sps_p, ep_p = bench_vector("procgen", args.obs, args.envs, seconds, rng)
     print(f"ScanNavEnv (1 env)            : {sps_1:9.0f} steps/s  ({ep_1} episodes ended)")
     print(f"ScanNavVectorEnv ({args.envs} envs)     : {sps_n:9.0f} steps/s  ({ep_n} episodes ended)")
+    print(f"ProcgenVectorEnv ({args.envs} envs)     : {sps_p:9.0f} steps/s  ({ep_p} episodes ended), "
+          f"{sps_p / sps_n:.0%} of the single-course vector env (target >= 70%)")
     print(json.dumps({
         "course": args.course, "obs_mode": args.obs, "num_envs": args.envs,
         "steps_per_s_1": round(sps_1, 1), f"steps_per_s_{args.envs}": round(sps_n, 1),
         "steps_per_s_16": round(sps_n, 1) if args.envs == 16 else None,
         "episodes_1": ep_1, "episodes_vec": ep_n, "seconds_per_measurement": seconds,
+        "procgen_steps_per_s": round(sps_p, 1), "procgen_episodes": ep_p,
+        "procgen_vs_vector": round(sps_p / sps_n, 3),
         "cpu_count": os.cpu_count(), "machine": cpu_model(),
     }))
 

@@ -182,3 +182,30 @@ def test_bad_inputs_raise():
                dict(disparity_subpixel=0.0)):
         with pytest.raises(ValueError, match="NoiseConfig"):
             NoiseConfig(**kw)
+
+
+def test_apply_noise_frames_per_frame_configs():
+    """Domain randomisation: a config per frame. Same config everywhere = apply_noise bit for bit; a disabled
+    frame comes back unchanged; each enabled frame gets its own model (here: its own dropout and sigma)."""
+    from scannav.env.noise import apply_noise_frames
+
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.5, 6.0, (3, 64, 64)).astype(np.float32)
+    rgb = rng.integers(0, 256, (3, 64, 64, 3), dtype=np.uint8)
+    kin = NoiseConfig(enabled=True, disparity_fb_px_m=43.5, depth_dropout_prob=0.05, rgb_noise_std=6,
+                      rgb_brightness_jitter=0.2)
+    d1, c1 = apply_noise_frames(depth, rgb, [kin] * 3, np.random.default_rng(7))
+    d2, c2 = apply_noise(depth, rgb, kin, np.random.default_rng(7))
+    np.testing.assert_array_equal(d1, d2)
+    np.testing.assert_array_equal(c1, c2)
+    loud = NoiseConfig(enabled=True, depth_sigma_base_m=0.05, depth_sigma_quad_per_m=0.0, depth_dropout_prob=0.3,
+                       depth_quant_step_m=0.0, rgb_noise_std=0.0, rgb_brightness_jitter=0.0)
+    d, c = apply_noise_frames(depth, rgb, [NoiseConfig(), loud, kin], np.random.default_rng(1))
+    np.testing.assert_array_equal(d[0], depth[0])  # disabled: unchanged
+    np.testing.assert_array_equal(c[0], rgb[0])
+    np.testing.assert_array_equal(c[1], rgb[1])  # no RGB noise in `loud`
+    assert abs(np.mean(d[1] == 0) - 0.3) < 0.03 and abs(np.mean(d[2] == 0) - 0.05) < 0.02
+    kept = d[1] > 0
+    assert abs(np.std(d[1][kept] - depth[1][kept]) - 0.05) < 0.005
+    with pytest.raises(ValueError, match="one NoiseConfig per frame"):
+        apply_noise_frames(depth, rgb, [kin], np.random.default_rng(0))

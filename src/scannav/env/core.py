@@ -46,16 +46,19 @@ class StepOut:
 class TaskBatch:
     """B independent SCAN episodes stepped together."""
 
-    def __init__(self, course: Course, cfg: EnvConfig, n: int, css_table: CSSTable | None = None):
+    def __init__(self, course: Course, cfg: EnvConfig, n: int, css_table: CSSTable | None = None, *,
+                 camera: Camera | None = None, route: Route | None = None):
+        """``camera`` and ``route`` may be passed in, already built for this course and config (they hold no
+        per-episode state), so that tasks on one course can share them."""
         if n < 1:
             raise ValueError(f"n must be >= 1, got {n}")
         self.course, self.cfg, self.n = course, cfg, n
         self.world = WorldBatch(course, cfg.world, n)
-        self.camera = Camera(course.geometry, cfg.world.camera)
+        self.camera = camera if camera is not None else Camera(course.geometry, cfg.world.camera)
         self.detector = ObstacleDetector(cfg.world.camera, cfg.detector, seed=0)
-        self.route = Route(course.route_m)
+        self.route = route if route is not None else Route(course.route_m)
         self.css_table = css_table if css_table is not None else CSSTable(cfg.start.n_subsets)
-        self.samplers = [StartSampler(course, cfg.start, self.css_table) for _ in range(n)]
+        self.samplers = [StartSampler(course, cfg.start, self.css_table, route=self.route) for _ in range(n)]
         fl = cfg.world.flight
         self.max_steps = cfg.max_steps or int(2.5 * self.route.length_m / fl.max_forward_step_m) + 50
         self._area_lo = np.array([a.region.lo_m for a in course.areas], dtype=np.float64).reshape(-1, 3)
@@ -185,9 +188,13 @@ class TaskBatch:
         res = self.world.step(actions)  # validates actions; raises before changing anything
         frame = self.render()
         det = self.detector.detect_batch(frame.depth_m, self.world.rot_world_body, rng=self.rngs[0])
+        return self.score(res, np.asarray(det.collision, dtype=bool), np.asarray(det.min_distance_m, dtype=np.float64))
+
+    def score(self, res, collision: np.ndarray, obstacle_distance_m: np.ndarray) -> StepOut:
+        """Rewards, termination and bookkeeping after the flight ``res`` (a :class:`WorldBatch.step` result)
+        and the onboard detection of the new frames (``collision`` (B,) bool, ``obstacle_distance_m`` (B,))."""
         pos = self.world.pos_world_m
         crash = res.crashed | res.out_of_bounds
-        collision = np.asarray(det.collision, dtype=bool)
         goal = self.in_goal(pos) & ~(crash & self.cfg.goal_reached_requires_no_crash)
         area_now = self.area_index(pos)
         progress = self._potential(pos)
@@ -207,8 +214,7 @@ class TaskBatch:
             self.ep_terms[t] += terms[t]
         terminated = crash | goal | (collision & self.cfg.terminate_on_collision)
         truncated = (self.ep_len >= self.max_steps) & ~terminated
-        return StepOut(reward, terminated, truncated, terms, collision, crash, goal & ~crash,
-                       np.asarray(det.min_distance_m, dtype=np.float64))
+        return StepOut(reward, terminated, truncated, terms, collision, crash, goal & ~crash, obstacle_distance_m)
 
     def observation(self, i: int | slice | None = None) -> dict[str, np.ndarray]:
         """Observation dict from the last render, for env ``i`` (or the whole batch)."""

@@ -40,7 +40,7 @@ import numpy as np
 
 from scannav.config import CameraConfig
 
-__all__ = ["NoiseConfig", "apply_noise"]
+__all__ = ["NoiseConfig", "apply_noise", "apply_noise_frames"]
 
 
 @dataclass(frozen=True)
@@ -152,4 +152,61 @@ def apply_noise(depth_m: np.ndarray, rgb: np.ndarray, cfg: NoiseConfig, rng: np.
         if cfg.rgb_noise_std > 0:
             img += np.float32(cfg.rgb_noise_std) * rng.standard_normal(img.shape, dtype=np.float32)
         out_rgb = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    return depth, out_rgb
+
+
+def apply_noise_frames(depth_m: np.ndarray, rgb: np.ndarray, cfgs: "list[NoiseConfig]", rng: np.random.Generator,
+                       *, max_range_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`apply_noise` with a config per frame (domain randomisation), vectorised over the batch.
+
+    ``cfgs`` holds one :class:`NoiseConfig` per frame; frames whose config is disabled come back
+    unchanged. The model and the order of the random draws are those of :func:`apply_noise`, so when
+    every config is the same (and enabled) the result is bit-identical to ``apply_noise(..., cfg, rng)``.
+    ``disparity_subpixel`` is taken per frame too.
+    """
+    if len(cfgs) != np.shape(depth_m)[0]:
+        raise ValueError(f"cfgs: expected one NoiseConfig per frame ({np.shape(depth_m)[0]}), got {len(cfgs)}")
+    if all(c == cfgs[0] for c in cfgs):
+        return apply_noise(depth_m, rgb, cfgs[0], rng, max_range_m=max_range_m)
+    d, c, max_range_m = _check(depth_m, rgb, NoiseConfig(), rng, max_range_m)
+    depth = d.astype(np.float32, copy=True)
+    out_rgb = c.copy()
+    on = np.array([k.enabled for k in cfgs])
+    if not on.any():
+        return depth, out_rgb
+
+    def per(name: str) -> np.ndarray:  # (B,) parameter, 0 where the frame's noise is off
+        return np.where(on, np.array([getattr(k, name) for k in cfgs], dtype=np.float64), 0.0)
+
+    base, quad, drop, qstep = per("depth_sigma_base_m"), per("depth_sigma_quad_per_m"), per("depth_dropout_prob"), \
+        per("depth_quant_step_m")
+    fb, sub = per("disparity_fb_px_m"), np.array([k.disparity_subpixel for k in cfgs], dtype=np.float64)
+    jit, std = per("rgb_brightness_jitter"), per("rgb_noise_std")
+    nb = depth.shape[0]
+    frame = np.broadcast_to(np.arange(nb)[:, None, None], depth.shape)
+    ret = (depth > 0) & (depth < np.float32(max_range_m * (1 - 1e-6)))
+    z = depth[ret].astype(np.float64)
+    f = frame[ret]
+    if np.any((base > 0) | (quad > 0)):
+        z = z + (base[f] + quad[f] * z * z) * rng.standard_normal(z.shape)
+    if np.any(fb > 0):
+        fz = fb[f]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            disp_q = np.round(fz / np.maximum(z, 1e-6) / sub[f]) * sub[f]
+            z = np.where(fz > 0, np.where(disp_q > 0, fz / disp_q, max_range_m), z)
+    if np.any(qstep > 0):
+        q = qstep[f]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = np.where(q > 0, np.round(z / np.where(q > 0, q, 1.0)) * q, z)
+    depth[ret] = np.clip(z, 0.0, max_range_m)
+    if np.any(drop > 0):
+        depth[rng.random(depth.shape) < drop[:, None, None]] = 0.0
+    if np.any(jit > 0) or np.any(std > 0):
+        img = c.astype(np.float32)
+        if np.any(jit > 0):
+            img *= (1.0 + rng.uniform(-jit, jit).astype(np.float32))[:, None, None, None]
+        if np.any(std > 0):
+            img += std.astype(np.float32)[:, None, None, None] * rng.standard_normal(img.shape, dtype=np.float32)
+        noisy = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        out_rgb = np.where(on[:, None, None, None], noisy, c)
     return depth, out_rgb

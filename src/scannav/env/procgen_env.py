@@ -44,8 +44,11 @@ from ..world.course_yaml import load_course
 from ..world.procgen import ProcgenConfig, generate_course
 from . import rewards as R
 from .config import EnvConfig
+from ..perception.obstacles import ObstacleDetector
+from ..sensors.camera import Camera
+from ..world.route import Route
 from .core import StepOut, TaskBatch
-from .noise import NoiseConfig
+from .noise import NoiseConfig, apply_noise_frames
 from .scan_env import ScanNavEnv, make_spaces
 from .starts import CSSTable
 from .vector_env import ScanNavVectorEnv
@@ -69,7 +72,7 @@ class ProcgenEnvConfig:
     easier courses stay in the mix."""
     pool_size: int = 64
     """Courses in the pool; 0 = a fresh course every episode."""
-    refresh_every_episodes: int = 4
+    refresh_every_episodes: int = 16
     """Finished episodes (over all sub-envs) between replacing the pool's oldest course."""
     mix_courses: tuple[str, ...] = ()
     """Fixed courses (shipped names or YAML paths) also flown, e.g. ("static", "dynamic")."""
@@ -140,6 +143,8 @@ class CourseStream:
         self.finished = 0
         self._cache: dict[tuple, Course] = {}
         self.pool: list[tuple] = [self._new_spec() for _ in range(cfg.pool_size)]
+        for spec in self.pool:  # generate the pool up front, off the stepping path
+            self.course(spec)
 
     # A spec names a course reproducibly: ("gen", generator seed, difficulty) or ("fixed", name).
     def _new_spec(self) -> tuple:
@@ -184,7 +189,7 @@ class CourseStream:
             self.pool.pop(0)
             self.pool.append(self._new_spec())
         keep = set(self.pool) | in_use
-        for spec in [s for s in self._cache if s not in keep]:
+        for spec in [s for s in self._cache if s not in keep and s[0] == "gen"]:  # fixed courses stay loaded
             del self._cache[spec]
 
     def state_dict(self) -> dict:
@@ -225,20 +230,40 @@ class MultiCourseTask:
     What :class:`~scannav.env.vector_env.ScanNavVectorEnv` reads of its task is provided here: ``step``,
     ``reset(i)``, ``end_episode(i)``, ``seed``, ``render``, ``observation``, the per-episode arrays and
     ``world.pos_world_m``/``yaw_rad``. ``reset(i)`` draws env ``i``'s next course from the stream.
+
+    Each sub-env flies and is scored by its own task (its course's flight, route, areas and goal), while
+    the parts that do not depend on the course run once for the whole batch: the camera noise (one
+    vectorised call over every frame, a config per frame) and the onboard detector (one RANSAC call).
+    Camera and route of a course are built once and shared by every sub-env on that course.
     """
 
     def __init__(self, cfg: EnvConfig, pcfg: ProcgenEnvConfig, n: int, css_table: CSSTable | None = None):
         self.cfg, self.pcfg, self.n = cfg, pcfg, n
         self.css_table = css_table if css_table is not None else CSSTable(cfg.start.n_subsets)
         self.stream = CourseStream(pcfg)
+        self._kits: dict[tuple, tuple[Camera, Route]] = {}
         self.specs = [self.stream.draw() for _ in range(n)]
-        self.tasks = [TaskBatch(self.stream.course(s), cfg, 1, self.css_table) for s in self.specs]
+        self.tasks = [self._task(s) for s in self.specs]
         for i, t in enumerate(self.tasks):
             t.rngs[0] = np.random.default_rng(i)
+        self.noise = [cfg.noise] * n
+        """Camera noise of each sub-env's current episode."""
         self.world = _Poses(self.tasks)
-        self._last_success = np.zeros(n, dtype=bool)
+        self.detector = ObstacleDetector(cfg.world.camera, cfg.detector, seed=0)
+        self._det_rng = np.random.default_rng([pcfg.seed, 0xDE7EC7])
+        self._pix_rng = np.random.default_rng([pcfg.seed, 0x9015E])
         self._noise_rng = np.random.default_rng([pcfg.seed, 0x401CE])
-        self.frame_shape = None
+        self._last_success = np.zeros(n, dtype=bool)
+        cam = cfg.world.camera
+        self.depth_m = np.full((n, cam.height_px, cam.width_px), cam.max_range_m, np.float32)
+        self.rgb = np.zeros((n, cam.height_px, cam.width_px, 3), np.uint8)
+
+    def _task(self, spec: tuple) -> TaskBatch:
+        course = self.stream.course(spec)
+        if spec not in self._kits:
+            self._kits[spec] = (Camera(course.geometry, self.cfg.world.camera), Route(course.route_m))
+        camera, route = self._kits[spec]
+        return TaskBatch(course, self.cfg, 1, self.css_table, camera=camera, route=route)
 
     # -- per-episode arrays (read-only views gathered from the sub-tasks) ---------------------------------
     def _cat(self, name: str) -> np.ndarray:
@@ -269,45 +294,69 @@ class MultiCourseTask:
     def end_episode(self, i: int) -> None:
         self.tasks[i].end_episode(0)
         self.stream.episode_done(bool(self._last_success[i]), set(self.specs))
+        for spec in [k for k in self._kits if k not in self.stream._cache]:
+            del self._kits[spec]
 
     def reset(self, i: int, start=None) -> None:
         """Start env ``i``'s next episode on a course drawn from the stream (a new task if it changed)."""
         spec = self.stream.draw()
         old = self.tasks[i]
         if spec != self.specs[i]:
-            new = TaskBatch(self.stream.course(spec), self.cfg, 1, self.css_table)
+            new = self._task(spec)
             new.rngs[0] = old.rngs[0]  # the env's own stream of randomness goes on
             new.samplers[0]._next_css = old.samplers[0]._next_css
             self.tasks[i], self.specs[i] = new, spec
             self.world = _Poses(self.tasks)
         if self.pcfg.noise_randomisation:
-            self.tasks[i].cfg = replace(self.cfg, noise=random_noise(self._noise_rng, self.pcfg.noise_prob))
+            self.noise[i] = random_noise(self._noise_rng, self.pcfg.noise_prob)
         self.tasks[i].reset(0, start)
 
     # -- stepping -----------------------------------------------------------------------------------------
     def render(self, idx: np.ndarray | None = None, with_ids: bool = False) -> None:
-        for i in (range(self.n) if idx is None else idx):
-            self.tasks[int(i)].render(with_ids=with_ids)
+        """Render the frames of envs ``idx`` (default: all), then their noise in one call."""
+        sel = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.int64)
+        if len(sel) == 0:
+            return
+        for i in sel:
+            w = self.tasks[i].world
+            f = self.tasks[i].camera.render(w.pos_world_m, w.rot_world_body, w.mover_offsets_m(), with_ids=with_ids)
+            self.depth_m[i], self.rgb[i] = f.depth_m[0], f.rgb[0]
+        cfgs = [self.noise[i] for i in sel]
+        if any(c.enabled for c in cfgs):
+            d, c = apply_noise_frames(self.depth_m[sel], self.rgb[sel], cfgs, self._pix_rng,
+                                      max_range_m=self.cfg.world.camera.max_range_m)
+            self.depth_m[sel], self.rgb[sel] = d, c
 
     def step(self, actions: np.ndarray) -> StepOut:
-        outs = [t.step(actions[i:i + 1]) for i, t in enumerate(self.tasks)]
+        res = [t.world.step(actions[i:i + 1]) for i, t in enumerate(self.tasks)]
+        self.render()
+        rot = np.concatenate([t.world.rot_world_body for t in self.tasks])
+        det = self.detector.detect_batch(self.depth_m, rot, rng=self._det_rng)
+        coll = np.asarray(det.collision, dtype=bool)
+        dist = np.asarray(det.min_distance_m, dtype=np.float64)
+        outs = [t.score(r, coll[i:i + 1], dist[i:i + 1]) for i, (t, r) in enumerate(zip(self.tasks, res))]
         cat = lambda name: np.concatenate([getattr(o, name) for o in outs])  # noqa: E731
         out = StepOut(cat("reward"), cat("terminated"), cat("truncated"),
                       {k: np.concatenate([o.terms[k] for o in outs]) for k in R.TERMS},
-                      cat("collision"), cat("crash"), cat("success"), cat("obstacle_distance_m"))
+                      coll, cat("crash"), cat("success"), dist)
         self._last_success = out.success.copy()
         return out
 
     def observation(self, i: int | slice | None = None) -> dict[str, np.ndarray]:
-        obs = [t.observation(0) for t in self.tasks]
-        out = {k: np.stack([o[k] for o in obs]) for k in obs[0]}
-        return out if i is None else {k: v[i] for k, v in out.items()}
+        sel = slice(None) if i is None else i
+        out = {}
+        if self.cfg.obs_mode in ("rgb", "rgbd"):
+            out["rgb"] = self.rgb[sel]
+        if self.cfg.obs_mode in ("depth", "rgbd"):
+            out["depth"] = self.depth_m[sel][..., None]
+        return out
 
     # -- checkpointing --------------------------------------------------------------------------------------
     def state_dict(self) -> dict:
         return {"n": self.n, "stream": self.stream.state_dict(), "specs": [list(s) for s in self.specs],
-                "tasks": [t.state_dict() for t in self.tasks], "noise_rng": self._noise_rng.bit_generator.state,
-                "noise": [_noise_dict(t.cfg.noise) for t in self.tasks],
+                "tasks": [t.state_dict() for t in self.tasks], "noise": [_noise_dict(c) for c in self.noise],
+                "rngs": {k: getattr(self, k).bit_generator.state for k in ("_det_rng", "_pix_rng", "_noise_rng")},
+                "frames": {"depth_m": self.depth_m.copy(), "rgb": self.rgb.copy()},
                 "last_success": self._last_success.copy()}
 
     def load_state_dict(self, state: dict) -> None:
@@ -315,12 +364,15 @@ class MultiCourseTask:
             raise ValueError(f"env state is for {state['n']} envs, this batch has {self.n}")
         self.stream.load_state_dict(state["stream"])
         self.specs = [_spec(s) for s in state["specs"]]
-        self.tasks = [TaskBatch(self.stream.course(s), self.cfg, 1, self.css_table) for s in self.specs]
-        for t, st, nz in zip(self.tasks, state["tasks"], state["noise"]):
-            t.cfg = replace(self.cfg, noise=NoiseConfig(**nz))
+        self.tasks = [self._task(s) for s in self.specs]
+        for t, st in zip(self.tasks, state["tasks"]):
             t.load_state_dict(st)
+        self.noise = [NoiseConfig(**nz) for nz in state["noise"]]
         self.world = _Poses(self.tasks)
-        self._noise_rng.bit_generator.state = state["noise_rng"]
+        for k, st in state["rngs"].items():
+            getattr(self, k).bit_generator.state = st
+        self.depth_m[...] = np.asarray(state["frames"]["depth_m"])
+        self.rgb[...] = np.asarray(state["frames"]["rgb"])
         self._last_success = np.asarray(state["last_success"], dtype=bool).copy()
 
 

@@ -158,10 +158,11 @@ class CSSTable:
 class StartSampler:
     """Draws episode starts for one env; several samplers may share one :class:`CSSTable`."""
 
-    def __init__(self, course: Course, cfg: StartConfig, table: CSSTable | None = None):
+    def __init__(self, course: Course, cfg: StartConfig, table: CSSTable | None = None, route: Route | None = None):
+        """``route``: the course's :class:`Route`, if one is built already (it is immutable)."""
         self.course = course
         self.cfg = cfg
-        self.route = Route(course.route_m)
+        self.route = route if route is not None else Route(course.route_m)
         if table is not None and table.n_subsets != cfg.n_subsets:
             raise ValueError(f"CSSTable has {table.n_subsets} subsets, StartConfig asks for {cfg.n_subsets}")
         self.table = table if table is not None else CSSTable(cfg.n_subsets)

@@ -363,19 +363,22 @@ def load_course(name_or_path: str | Path, drone_radius_m: float | None = None) -
     return _build_course(*_read(path, ()), path, drone_radius_m)
 
 
-def course_from_dict(doc: dict[str, Any], source: str = "<memory>", drone_radius_m: float | None = None) -> Course:
+def course_from_dict(doc: dict[str, Any], source: str = "<memory>", drone_radius_m: float | None = None,
+                     route_spacing_m: float = _ROUTE_SPACING_M) -> Course:
     """Validate and expand a course given as the parsed YAML mapping (the same checks as :func:`load_course`).
 
     ``source`` names the document in error messages and becomes ``Course.source``; an ``include`` is
     resolved relative to it. The mapping is not modified. Used by :mod:`scannav.world.procgen`, so a
-    generated course and its YAML dump load into the same geometry.
+    generated course and its YAML dump load into the same geometry. ``route_spacing_m`` is the route's
+    sampling step for the clearance check (the signed distance is 1-Lipschitz, so the true clearance is
+    at most half a step below the sampled one).
     """
     path = Path(source)
-    return _build_course(*_read_mapping(doc, path, ()), path, drone_radius_m)
+    return _build_course(*_read_mapping(doc, path, ()), path, drone_radius_m, route_spacing_m)
 
 
 def _build_course(doc: dict[str, Any], src: dict[str, Path], raw_elements: list[Item], raw_movers: list[Item],
-                  path: Path, drone_radius_m: float | None) -> Course:
+                  path: Path, drone_radius_m: float | None, route_spacing_m: float = _ROUTE_SPACING_M) -> Course:
     radius = FlightConfig().drone_radius_m if drone_radius_m is None else float(drone_radius_m)
     for key in _REQUIRED_TOP:
         if key not in doc:
@@ -401,7 +404,8 @@ def _build_course(doc: dict[str, Any], src: dict[str, Path], raw_elements: list[
             state = "inside" if dist[0] < 0 else f"{dist[0]:.3f} m from"
             _fail(src["start"], "start", f"start centre {_fmt(start.center_m)} is {state} element "
                                          f"{geometry.names[k[0]]!r}; needs >= {radius} m clearance (drone radius)")
-    route_m = _route(doc["route"], src["route"], parsed, geometry, bounds, start, goal, movers, radius)
+    route_m = _route(doc["route"], src["route"], parsed, geometry, bounds, start, goal, movers, radius,
+                     route_spacing_m)
     return Course(name=name, bounds=bounds, geometry=geometry, areas=areas,
                   start=Start(start, math.radians(sd["yaw_deg"])), goal=Goal(goal),
                   movers=tuple(movers), route_m=route_m, source=str(path))
@@ -502,7 +506,8 @@ def _areas(raw: Any, file: Path, bounds: Region) -> tuple[Area, ...]:
 
 
 def _route(raw: Any, file: Path, parsed: dict[str, tuple[str, dict[str, Any]]], geometry: Geometry, bounds: Region,
-           start: Region, goal: Region, movers: list[Mover], radius: float) -> np.ndarray:
+           start: Region, goal: Region, movers: list[Mover], radius: float,
+           spacing_m: float = _ROUTE_SPACING_M) -> np.ndarray:
     """Parse the route (points and ``{follow: <pipe>}`` items) and check it is flyable."""
     if not isinstance(raw, list):
         _fail(file, "route", f"expected a list of [x, y, z] points, got {type(raw).__name__}")
@@ -531,7 +536,7 @@ def _route(raw: Any, file: Path, parsed: dict[str, tuple[str, dict[str, Any]]], 
     if not goal.contains(route[-1]):
         _fail(file, f"route[{item[-1]}]", f"last point {_fmt(route[-1])} is not inside the goal region")
     off = mover_offsets_m(movers) if movers else None
-    dist, at, seg, prim = polyline_clearance(geometry, route, _ROUTE_SPACING_M, off)
+    dist, at, seg, prim = polyline_clearance(geometry, route, spacing_m, off)
     if dist < radius:
         where = (f"route[{item[seg]}]" if np.allclose(at, route[seg]) else
                  f"route[{item[seg + 1]}]" if np.allclose(at, route[seg + 1]) else

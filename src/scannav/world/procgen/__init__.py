@@ -54,6 +54,8 @@ from .modules import OBSTACLE_BUILDERS, _Builder, _lerp
 __all__ = ["ALL_MODULES", "GAP_MIN_M", "OBSTACLE_MODULES", "STOREY_M", "TOPOLOGY_MODULES", "WALL_T_M",
            "ProcgenConfig", "ProcgenError", "generate_course", "generate_course_dict", "write_course_yaml"]
 
+ROUTE_SPACING_M = 0.1
+"""Route sampling step of the generator's clearance check, metres."""
 MAX_DRAWS = 20
 """Draws per seed before giving up (each draw that fails validation is redrawn with the next sub-seed)."""
 
@@ -117,7 +119,11 @@ def _generate(seed: int, difficulty: float, config: ProcgenConfig | None, name: 
         if not doc["movers"]:
             del doc["movers"]
         try:
-            return doc, course_from_dict(doc, source=f"<procgen seed={int(seed)}>", drone_radius_m=cfg.clearance_m)
+            # The route is checked every ROUTE_SPACING_M against clearance + half a step: the signed distance is
+            # 1-Lipschitz, so the true clearance is >= clearance_m (5x fewer samples than the loader's 2 cm).
+            return doc, course_from_dict(doc, source=f"<procgen seed={int(seed)}>",
+                                         drone_radius_m=cfg.clearance_m + 0.5 * ROUTE_SPACING_M,
+                                         route_spacing_m=ROUTE_SPACING_M)
         except CourseError as e:  # a draw whose route came too close to something: redraw
             last = e
     raise ProcgenError(f"seed {seed}: no valid course in {MAX_DRAWS} draws (last problem: {last})")
