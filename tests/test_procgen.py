@@ -267,3 +267,26 @@ def test_cli_generate_show_and_bad_input(tmp_path, capsys):
     assert "difficulty" in capsys.readouterr().err
     assert main(["courses", "generate", "--seed", "1", "--out", str(tmp_path / "no" / "x.yaml")]) == 2
     assert not (tmp_path / "x.yaml").exists() and not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.slow
+def test_train_procgen_run_and_watch_it_on_validation_courses(tmp_path):
+    """`scannav train --course procgen` runs, saves its procgen config, and `scannav watch` evaluates a
+    checkpoint on generated validation courses (seeds from VALIDATION_SEED_BASE, one episode each)."""
+    import json
+
+    from scannav.cli import main
+    from scannav.env.procgen_env import VALIDATION_SEED_BASE
+    from scannav.eval.watch import read_evals
+
+    assert main(["train", "--course", "procgen", "--obs", "depth", "--envs", "2", "--horizon", "16",
+                 "--total-steps", "32", "--runs-dir", str(tmp_path), "--name", "pg", "--threads", "1",
+                 "--no-progress", "--pool", "3", "--curriculum", "--noise-dr", "--mix", "tiny", "--mix-prob", "0.5"]) == 0
+    cfg = json.loads((tmp_path / "pg" / "config.json").read_text())
+    assert cfg["course"] == "procgen" and cfg["procgen"]["pool_size"] == 3 and cfg["procgen"]["mix_courses"] == ["tiny"]
+    assert main(["train", "--runs-dir", str(tmp_path), "--name", "pg", "--resume", "--total-steps", "64",
+                 "--no-progress"]) == 0
+    assert main(["watch", "pg", "--runs-dir", str(tmp_path), "--once", "--episodes", "2"]) == 0
+    rows = read_evals(tmp_path / "pg")
+    assert len(rows) == 1 and rows[0]["global_step"] == 64 and rows[0]["episodes"] == 2
+    assert VALIDATION_SEED_BASE >= 2 * TEST_SEED_BASE

@@ -119,7 +119,8 @@ def cmd_watch(args) -> int:
 
     single_env_threads()
     run_dir = resolve_run_path(args.run, args.runs_dir)
-    cfg = WatchConfig(episodes=args.episodes, seed=args.seed, every_s=args.every, keep_above=args.keep_above)
+    cfg = WatchConfig(episodes=args.episodes, seed=args.seed, every_s=args.every, keep_above=args.keep_above,
+                      procgen_difficulty=args.procgen_difficulty)
     if args.once:
         row = watch_once(run_dir, cfg)
         print(row if row is not None else f"{run_dir}: no new checkpoint")
@@ -142,6 +143,9 @@ def register(sub) -> None:
                    help="copy every checkpoint whose success from the start is >= RATE (0-1) into <run>/kept/, "
                         "out of the trainer's rotation (default: keep none)")
     w.add_argument("--until-step", type=int, help="stop after a checkpoint at or past this env step")
+    w.add_argument("--procgen-difficulty", type=float, default=0.5,
+                   help="a procgen run is evaluated on --episodes validation courses (generator seeds from "
+                        "2,000,000, one episode each) of this difficulty (default: 0.5)")
     w.add_argument("--once", action="store_true", help="evaluate the newest checkpoint once and exit")
     w.add_argument("--runs-dir", default="runs", help="where run names are looked up (default: runs)")
     w.set_defaults(func=cmd_watch)

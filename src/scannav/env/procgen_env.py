@@ -55,6 +55,8 @@ from .vector_env import ScanNavVectorEnv
 
 TEST_SEED_BASE = 1_000_000
 """Generator seeds of held-out test courses start here; training streams stay below."""
+VALIDATION_SEED_BASE = 2_000_000
+"""Generator seeds of the validation courses (``scannav watch`` on a procgen run) start here."""
 STREAM_STRIDE = 100_000
 """Courses per training stream: stream ``s`` uses generator seeds ``s * STREAM_STRIDE + k``."""
 

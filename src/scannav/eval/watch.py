@@ -48,11 +48,16 @@ class WatchConfig:
     the trainer's rotation (it keeps only its newest few), so that a good one can still be shipped
     (None: keep none). The success moves a lot between neighbouring checkpoints (reports/notes.md)."""
 
+    procgen_difficulty: float = 0.5
+    """Difficulty of the validation courses a procgen run is evaluated on (one episode per course)."""
+
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ValueError(f"WatchConfig.episodes must be >= 1, got {self.episodes}")
         if self.every_s < 0:
             raise ValueError(f"WatchConfig.every_s must be >= 0, got {self.every_s}")
+        if not 0.0 <= self.procgen_difficulty <= 1.0:
+            raise ValueError(f"WatchConfig.procgen_difficulty must be in [0, 1], got {self.procgen_difficulty}")
         if self.keep_above is not None and not 0.0 <= self.keep_above <= 1.0:
             raise ValueError(f"WatchConfig.keep_above must be in [0, 1] or None, got {self.keep_above}")
 
@@ -84,16 +89,41 @@ def evaluate_checkpoint(ckpt: Path, cfg: WatchConfig) -> dict[str, object]:
 
     policy = load_policy(ckpt)
     course = (policy.run_config or {}).get("course") or "static"
-    env = ScanNavEnv(course, config=policy_env_config(policy, None, None))
-    try:
-        result, _ = evaluate(env, policy.policy_fn(), cfg.episodes, seed=cfg.seed, controller=policy.name)
-    finally:
-        env.close()
+    if course == "procgen":
+        result = evaluate_on_generated(policy, cfg.episodes, cfg.procgen_difficulty, cfg.seed)
+    else:
+        env = ScanNavEnv(course, config=policy_env_config(policy, None, None))
+        try:
+            result, _ = evaluate(env, policy.policy_fn(), cfg.episodes, seed=cfg.seed, controller=policy.name)
+        finally:
+            env.close()
     return {"update": policy.counters.get("update", -1), "global_step": policy.counters.get("global_step", -1),
             "episodes": cfg.episodes, "seed": cfg.seed, "success_rate": result.success_rate,
             "crash_rate": result.crash_rate, "collision_rate": result.collision_rate,
             "timeout_rate": result.timeout_rate, "mean_return": result.mean_return,
             "mean_steps": result.mean_steps, "checkpoint": ckpt.name, "unix_time": round(time.time(), 1)}
+
+
+def evaluate_on_generated(policy, episodes: int, difficulty: float, seed: int = 0):
+    """Success from the start on ``episodes`` validation courses, one episode each (an EvalResult).
+
+    Course k is ``generate_course(VALIDATION_SEED_BASE + k, difficulty)``: disjoint from every training
+    stream and from the test courses of the report, so choosing a checkpoint on it leaves the test
+    figures unbiased. Episode k is reset with seed ``seed + k``.
+    """
+    from ..env.procgen_env import VALIDATION_SEED_BASE
+    from ..env.scan_env import ScanNavEnv
+    from ..world.procgen import generate_course
+    from .episodes import fly_episode
+    from .evaluate import policy_env_config, summarize
+
+    fn, records = policy.policy_fn(), []
+    for k in range(episodes):
+        env = ScanNavEnv(generate_course(VALIDATION_SEED_BASE + k, difficulty),
+                         config=policy_env_config(policy, None, None))
+        records.append(fly_episode(env, fn, seed=seed + k))
+        env.close()
+    return summarize(f"procgen-validation-d{difficulty:g}", policy.name, records, seed)
 
 
 def append_row(run_dir: Path, row: dict[str, object]) -> None:
