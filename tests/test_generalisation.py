@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from scannav import runs
 from scannav.agent.config import NetworkConfig, TrainConfig
@@ -149,7 +149,7 @@ def test_failure_ends():
 
 def _flights(rows, general: bool):
     def entry(name, zero_shot=True):
-        pf = RG.PolicyFlights(name, RG.Path(f"{name}.onnx"), name, zero_shot,
+        pf = RG.PolicyFlights(name, Path(f"{name}.onnx"), name, zero_shot,
                               [dataclasses.replace(r, controller=name) for r in rows], 1.0)
         return pf
     gen = entry("general") if general else RG.PolicyFlights("general", None)

@@ -24,8 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from ...eval.generalisation import (KINECT_NOISE, NOISE_PROFILES, CourseSpec, GeneralisationRow,
-                                    default_specs, failure_ends)
+from ...eval.generalisation import KINECT_NOISE, NOISE_PROFILES, CourseSpec, GeneralisationRow, failure_ends
 
 POLICIES = ("general", "static", "dynamic")
 """Policies of the section, in table order: the generalist first, then the specialists for comparison."""
