@@ -40,7 +40,13 @@ FLIGHT_BARS = {"static": (10, 0.8), "dynamic": (20, 0.7)}
 """(episodes from the course start, minimum success rate) per shipped policy. Static: issue 7's
 8 of 10 (it flies 10 of 10). Dynamic: 92 % in Table 1, but 16 of the first 20 seeds, so 20
 episodes and a bar of 14 leave a margin of two episodes for last-bit differences between CPUs
-(a flight is chaotic enough that one rounding difference can change its outcome)."""
+(a flight is chaotic enough that one rounding difference can change its outcome).
+
+Measured on both CPUs (issue 13), seeds 0-99 in blocks of 20: Intel Xeon (AVX-512) static 20/20
+on seeds 0-19, dynamic 16/20 on seeds 0-19 and 92/100; AMD EPYC (AVX2) static 20/20, dynamic
+17 / 19 / 20 / 18 / 19 of 20 (93/100). The outcomes of single episodes differ between the CPUs but
+the rate does not: at 92-93 % a block of 20 falls below 14 with a binomial probability of about
+0.5 %, and no measured block came within two episodes of the bar."""
 
 
 @pytest.mark.parametrize("name", NAMES)
