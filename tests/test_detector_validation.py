@@ -31,6 +31,10 @@ def test_ground_truth_clearance_is_the_nearest_non_floor_point():
 
 
 def test_validation_at_small_size_meets_loose_bars():
+    """Bars far below the measured figures, so RANSAC's rounding on another CPU cannot flip the verdict
+    (issue 13). Measured on AMD EPYC (AVX2), 40 frames per course, seeds 3 / 4 / 5: precision 1.00 / 1.00 /
+    1.00 (bar 0.8), recall 1.00 on 3 / 1 / 4 positives (bar 0.7 from 5 positives), floor normal within
+    2 deg on 0.99 / 1.00 / 1.00 of the floor frames (bar 0.9); on the Xeon the README's 1.00 / 1.00 / 0.991."""
     courses = [load_course(c) for c in ("static", "dynamic", "unknown")]
     res = validate(courses, 40, seed=3)
     assert res["frames"] == 120
