@@ -17,6 +17,8 @@ OBSTACLE_MODULES = ("trees", "windows", "pipe", "nets", "pillars", "half_walls",
 TOPOLOGY_MODULES = ("l_turn", "u_turn", "stairs")
 """Modules that change the heading or the storey."""
 ALL_MODULES = OBSTACLE_MODULES + TOPOLOGY_MODULES
+TOPOLOGY_CHAIN_PROB = 0.3
+"""Chance that a turn or staircase is followed straight away by another (a landing with a U-turn)."""
 """Every module name ``ProcgenConfig.modules`` accepts."""
 
 

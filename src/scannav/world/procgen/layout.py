@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import TOPOLOGY_MODULES, WALL_T_M
+from .config import TOPOLOGY_CHAIN_PROB, TOPOLOGY_MODULES, WALL_T_M
 from .modules import OBSTACLE_BUILDERS, Module, _Builder, _corner, _goal_module, _lerp, _rounded, _stairs
 
 # --------------------------------------------------------------------------- placing modules
@@ -184,6 +184,9 @@ def _plan(b: _Builder) -> list[tuple[str, str]]:
     for k in range(max(1, n)):
         if topo and (k > 0 or not vocab) and rng.random() < p_topo:
             plan.append(("topo", topo[int(rng.integers(len(topo)))]))
+            # Topology can chain (a staircase, then a U-turn at its landing): the way on is not always ahead.
+            while rng.random() < TOPOLOGY_CHAIN_PROB:
+                plan.append(("topo", topo[int(rng.integers(len(topo)))]))
         if vocab:
             plan.append(("obstacle", vocab[int(rng.integers(len(vocab)))]))
     return plan
