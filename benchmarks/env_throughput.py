@@ -3,8 +3,9 @@
 One env (``ScanNavEnv``), the native vector env of 16 (``ScanNavVectorEnv``,
 one batched kernel call per step for all 16), and the procgen vector env of 16
 (``ProcgenVectorEnv``: every sub-env on its own generated course from a pool of
-64, fresh courses drawn at every reset; issue 14 asks for >= 70% of the
-single-course vector env), on 2 cores. Actions are random
+64 refreshed every 16 episodes, a course drawn at every reset; issue 14 asks for
+>= 70% of the single-course vector env), and the same without pool refreshes
+(the env's cost without course generation), on 2 cores. Actions are random
 (as early in training), so episodes end and reset often. The last line printed
 is one JSON object.
 
@@ -48,11 +49,12 @@ def bench_single(course, obs, seconds, rng):
     return steps / dt, episodes
 
 
-def bench_vector(course, obs, n, seconds, rng):
+def bench_vector(course, obs, n, seconds, rng, refresh_every=None):
     if course == "procgen":
-        from scannav.env.procgen_env import ProcgenVectorEnv
+        from scannav.env.procgen_env import ProcgenEnvConfig, ProcgenVectorEnv
 
-        venv = ProcgenVectorEnv(n, obs_mode=obs)  # default ProcgenEnvConfig: a pool of 64 courses
+        pcfg = ProcgenEnvConfig() if refresh_every is None else ProcgenEnvConfig(refresh_every_episodes=refresh_every)
+        venv = ProcgenVectorEnv(n, obs_mode=obs, procgen=pcfg)  # a pool of 64 courses
     else:
         venv = ScanNavVectorEnv(course, num_envs=n, obs_mode=obs)
     venv.reset(seed=0)
@@ -82,10 +84,14 @@ def main() -> None:
     sps_1, ep_1 = bench_single(args.course, args.obs, seconds, rng)
     sps_n, ep_n = bench_vector(args.course, args.obs, args.envs, seconds, rng)
     sps_p, ep_p = bench_vector("procgen", args.obs, args.envs, seconds, rng)
+    # The same pool, refreshed only every 10^9 episodes: the env's own cost, without course generation
+    # (random actions end an episode every ~10 steps, 10x more often than a policy that flies).
+    sps_f, ep_f = bench_vector("procgen", args.obs, args.envs, seconds, rng, refresh_every=10**9)
     print(f"ScanNavEnv (1 env)            : {sps_1:9.0f} steps/s  ({ep_1} episodes ended)")
     print(f"ScanNavVectorEnv ({args.envs} envs)     : {sps_n:9.0f} steps/s  ({ep_n} episodes ended)")
     print(f"ProcgenVectorEnv ({args.envs} envs)     : {sps_p:9.0f} steps/s  ({ep_p} episodes ended), "
           f"{sps_p / sps_n:.0%} of the single-course vector env (target >= 70%)")
+    print(f"  same, pool not refreshed    : {sps_f:9.0f} steps/s  ({ep_f} episodes ended), {sps_f / sps_n:.0%}")
     print(json.dumps({
         "course": args.course, "obs_mode": args.obs, "num_envs": args.envs,
         "steps_per_s_1": round(sps_1, 1), f"steps_per_s_{args.envs}": round(sps_n, 1),
@@ -93,6 +99,7 @@ def main() -> None:
         "episodes_1": ep_1, "episodes_vec": ep_n, "seconds_per_measurement": seconds,
         "procgen_steps_per_s": round(sps_p, 1), "procgen_episodes": ep_p,
         "procgen_vs_vector": round(sps_p / sps_n, 3),
+        "procgen_fixed_pool_steps_per_s": round(sps_f, 1), "procgen_fixed_pool_vs_vector": round(sps_f / sps_n, 3),
         "cpu_count": os.cpu_count(), "machine": cpu_model(),
     }))
 

@@ -47,15 +47,16 @@ class TaskBatch:
     """B independent SCAN episodes stepped together."""
 
     def __init__(self, course: Course, cfg: EnvConfig, n: int, css_table: CSSTable | None = None, *,
-                 camera: Camera | None = None, route: Route | None = None):
-        """``camera`` and ``route`` may be passed in, already built for this course and config (they hold no
-        per-episode state), so that tasks on one course can share them."""
+                 camera: Camera | None = None, route: Route | None = None,
+                 detector: ObstacleDetector | None = None):
+        """``camera``, ``route`` and ``detector`` may be passed in, already built for this course and config
+        (they hold no per-episode state), so that tasks can share them."""
         if n < 1:
             raise ValueError(f"n must be >= 1, got {n}")
         self.course, self.cfg, self.n = course, cfg, n
         self.world = WorldBatch(course, cfg.world, n)
         self.camera = camera if camera is not None else Camera(course.geometry, cfg.world.camera)
-        self.detector = ObstacleDetector(cfg.world.camera, cfg.detector, seed=0)
+        self.detector = detector if detector is not None else ObstacleDetector(cfg.world.camera, cfg.detector, seed=0)
         self.route = route if route is not None else Route(course.route_m)
         self.css_table = css_table if css_table is not None else CSSTable(cfg.start.n_subsets)
         self.samplers = [StartSampler(course, cfg.start, self.css_table, route=self.route) for _ in range(n)]

@@ -244,6 +244,7 @@ class MultiCourseTask:
         self.css_table = css_table if css_table is not None else CSSTable(cfg.start.n_subsets)
         self.stream = CourseStream(pcfg)
         self._kits: dict[tuple, tuple[Camera, Route]] = {}
+        self.detector = ObstacleDetector(cfg.world.camera, cfg.detector, seed=0)
         self.specs = [self.stream.draw() for _ in range(n)]
         self.tasks = [self._task(s) for s in self.specs]
         for i, t in enumerate(self.tasks):
@@ -251,7 +252,6 @@ class MultiCourseTask:
         self.noise = [cfg.noise] * n
         """Camera noise of each sub-env's current episode."""
         self.world = _Poses(self.tasks)
-        self.detector = ObstacleDetector(cfg.world.camera, cfg.detector, seed=0)
         self._det_rng = np.random.default_rng([pcfg.seed, 0xDE7EC7])
         self._pix_rng = np.random.default_rng([pcfg.seed, 0x9015E])
         self._noise_rng = np.random.default_rng([pcfg.seed, 0x401CE])
@@ -265,7 +265,7 @@ class MultiCourseTask:
         if spec not in self._kits:
             self._kits[spec] = (Camera(course.geometry, self.cfg.world.camera), Route(course.route_m))
         camera, route = self._kits[spec]
-        return TaskBatch(course, self.cfg, 1, self.css_table, camera=camera, route=route)
+        return TaskBatch(course, self.cfg, 1, self.css_table, camera=camera, route=route, detector=self.detector)
 
     # -- per-episode arrays (read-only views gathered from the sub-tasks) ---------------------------------
     def _cat(self, name: str) -> np.ndarray:
