@@ -242,6 +242,8 @@ class RayConfig:
     """CPUs of a local Ray instance started with ``address`` None (None: all of this machine's)."""
     max_worker_restarts: int = 3
     """How often one rollout may lose its worker and be collected again before training stops with an error."""
+    start_timeout_s: float = 600.0
+    """Seconds a worker may wait to be scheduled and to start (e.g. for free CPUs) before training stops."""
 
     def __post_init__(self) -> None:
         for name in ("workers", "envs_per_worker", "worker_threads", "max_worker_restarts"):

@@ -157,6 +157,7 @@ class RolloutWorker:
         t1 = time.perf_counter()
         self._warm_up(spec["course"], env_cfg)
         self.info = {"pid": os.getpid(), "node": ray.util.get_node_ip_address(), "index": self.index,
+                     "node_id": ray.get_runtime_context().get_node_id(),
                      "init_s": t1 - t0, "warmup_s": time.perf_counter() - t1,
                      "torch_threads": torch.get_num_threads(), "numba_threads": numba.get_num_threads(),
                      "numba_env": os.environ.get("NUMBA_NUM_THREADS")}
@@ -288,11 +289,31 @@ class RayRolloutCollector:
         # Worker 0 first: it compiles (or loads) the numba cache on its node before the others read it
         # (numba's cache writes are atomic renames, so workers on other nodes cannot corrupt it either).
         self.workers[0] = self._make_actor(0)
-        self.worker_info[0] = ray.get(self.workers[0].ready.remote())
+        self.worker_info[0] = self._wait_ready(0)
         for i in range(1, self.num_workers):
             self.workers[i] = self._make_actor(i)
         for i in range(1, self.num_workers):
-            self.worker_info[i] = ray.get(self.workers[i].ready.remote())
+            self.worker_info[i] = self._wait_ready(i)
+        print(f"ray backend: {self.num_workers} workers x {self.envs_per_worker} envs, pids "
+              f"{[w['pid'] for w in self.worker_info]} on nodes {[w['node'] for w in self.worker_info]}",
+              file=sys.stderr, flush=True)
+
+    def _wait_ready(self, i: int) -> dict[str, Any]:
+        """Worker ``i``'s :meth:`RolloutWorker.ready`, saying every 30 s what it waits for (CPUs, usually);
+        TimeoutError after ``RayConfig.start_timeout_s``."""
+        ref = self.workers[i].ready.remote()
+        t0 = time.perf_counter()
+        while True:
+            done, _ = ray.wait([ref], timeout=30.0)
+            if done:
+                return ray.get(ref)
+            waited = time.perf_counter() - t0
+            free = ray.available_resources().get("CPU", 0.0)
+            msg = (f"ray backend: worker {i} not started after {waited:.0f} s (it needs {self.ray_cfg.worker_cpus:g} "
+                   f"CPU, the cluster has {free:g} free)")
+            if waited >= self.ray_cfg.start_timeout_s:
+                raise TimeoutError(msg)
+            print(msg + "; still waiting", file=sys.stderr, flush=True)
 
     def _restart(self, i: int, why: BaseException) -> None:
         self.restarts += 1
@@ -303,7 +324,7 @@ class RayRolloutCollector:
         except Exception:  # already gone
             pass
         self.workers[i] = self._make_actor(i)
-        self.worker_info[i] = ray.get(self.workers[i].ready.remote())
+        self.worker_info[i] = self._wait_ready(i)
         self._send_state[i] = True
 
     def close(self) -> None:

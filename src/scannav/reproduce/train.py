@@ -60,7 +60,8 @@ def _ray_collector(course: str, env_cfg, train_cfg, ray_cfg, procgen):
 
 
 def _backend_entry(ray_cfg) -> dict:
-    return {"name": "ray", "workers": ray_cfg.workers, "envs_per_worker": ray_cfg.envs_per_worker}
+    return {"name": "ray", "workers": ray_cfg.workers, "envs_per_worker": ray_cfg.envs_per_worker,
+            "worker_cpus": ray_cfg.worker_cpus, "worker_threads": ray_cfg.worker_threads}
 
 
 def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg, procgen=None, ray_cfg=None):
@@ -131,6 +132,9 @@ def resume_trainer(run_dir: Path, total_env_steps: int, torch_threads: int | Non
     opts = {k: v for k, v in (ray_options or {}).items() if v is not None}
     workers = int(opts.pop("workers", saved.get("workers", 1)))
     per = int(opts.pop("envs_per_worker", saved.get("envs_per_worker", max(1, int(cfg["num_envs"]) // workers))))
+    for key in ("worker_cpus", "worker_threads"):  # the run's own unless given
+        if key not in opts and key in saved:
+            opts[key] = saved[key]
     ray_cfg = RayConfig(workers=workers, envs_per_worker=per, **opts)
     data_cfg = runs.load_checkpoint(runs.latest_checkpoint(run_dir))["train_config"]
     from ..agent.config import TrainConfig
