@@ -98,6 +98,23 @@ class _RecordingCSSTable:
         return log
 
 
+PROCGEN = "procgen"
+"""The course name of generated courses (as :data:`scannav.reproduce.train.PROCGEN`)."""
+
+
+def make_worker_envs(course: str, env_cfg, num_envs: int, procgen=None):
+    """A worker's vector env: :class:`~scannav.env.procgen_env.ProcgenVectorEnv` for ``course == "procgen"``,
+    else :class:`~scannav.env.vector_env.ScanNavVectorEnv` (what :func:`scannav.reproduce.train.make_envs`
+    builds; that module imports this one, so this one does not import it)."""
+    if course == PROCGEN:
+        from ..env.procgen_env import ProcgenVectorEnv
+
+        return ProcgenVectorEnv(num_envs, config=env_cfg, procgen=procgen)
+    from ..env.vector_env import ScanNavVectorEnv
+
+    return ScanNavVectorEnv(course, num_envs=num_envs, config=env_cfg)
+
+
 def _worker_course_stream(pcfg, worker: int, num_workers: int):
     """Worker ``worker``'s procgen course stream: its own draw generator and its own block of the
     stream's generator seeds, so that N workers do not fly the same courses (worker 0: the local stream)."""
@@ -133,7 +150,6 @@ class RolloutWorker:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         from ..configio import config_from_dict
         from ..env.config import EnvConfig
-        from ..reproduce.train import PROCGEN, make_envs
         from .config import NetworkConfig
         from .rollout import RolloutCollector
 
@@ -144,7 +160,7 @@ class RolloutWorker:
             from ..env.procgen_env import ProcgenEnvConfig
 
             procgen = config_from_dict(ProcgenEnvConfig, spec["procgen"], where="ray worker: procgen")
-        self.venv, _, _ = make_envs(spec["course"], env_cfg, self.num_envs, procgen)
+        self.venv = make_worker_envs(spec["course"], env_cfg, self.num_envs, procgen)
         if spec["course"] == PROCGEN and self.index > 0:
             self.venv.task.stream = _worker_course_stream(procgen, self.index, int(spec["num_workers"]))
         self.css_log = _RecordingCSSTable.install(self.venv.css_table)
@@ -165,7 +181,6 @@ class RolloutWorker:
     def _warm_up(self, course: str, env_cfg) -> None:
         """Compile the env's numba kernels and run the networks once, on envs this rollout never uses."""
         from ..env.vector_env import ScanNavVectorEnv
-        from ..reproduce.train import PROCGEN
         from .networks import obs_to_torch
 
         warm = ScanNavVectorEnv("tiny" if course == PROCGEN else course, num_envs=1, config=env_cfg)
