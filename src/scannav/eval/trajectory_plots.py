@@ -41,8 +41,11 @@ def save_figure(fig, out_png: str | Path, dpi: int = 120) -> Path:
     return out
 
 
-def draw_course_top(ax, course: Course, mover_offsets_m: np.ndarray | None = None) -> None:
-    """Areas, goal and obstacle footprints of ``course`` on a matplotlib axis (x right, y up)."""
+def draw_course_top(ax, course: Course, mover_offsets_m: np.ndarray | None = None, hide_floors: bool = False) -> None:
+    """Areas, goal and obstacle footprints of ``course`` on a matplotlib axis (x right, y up).
+
+    ``hide_floors`` leaves out every thin floor, slab and ceiling box (half height < 0.15 m), not only the
+    big ones, so that the rooms of a multi-storey course do not hide what stands in them."""
     for k, area in enumerate(course.areas):
         lo, hi = area.region.lo_m, area.region.hi_m
         ax.add_patch(Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], color=AREA_COLORS[k % 5], alpha=0.6, lw=0))
@@ -53,7 +56,8 @@ def draw_course_top(ax, course: Course, mover_offsets_m: np.ndarray | None = Non
     g = course.geometry
     order = np.argsort(g.center_m[:, 2] + g.half_m[:, 2])
     for i in order:
-        if g.semantic[i] in (SEM_FLOOR, SEM_CEILING) and g.half_m[i, 2] < 0.5 and g.half_m[i, :2].min() > 3:
+        if g.semantic[i] in (SEM_FLOOR, SEM_CEILING) and (
+                (g.half_m[i, 2] < 0.5 and g.half_m[i, :2].min() > 3) or (hide_floors and g.half_m[i, 2] < 0.15)):
             continue  # big floor / ceiling slabs would hide everything
         c = g.center_m[i].copy()
         if g.mover[i] >= 0 and mover_offsets_m is not None:

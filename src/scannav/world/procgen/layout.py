@@ -112,6 +112,15 @@ def _face_wall(b: _Builder, m: Module, exit_face: bool, half_m: float, clear_m: 
             "base_z": _rounded(base), "windows": wins, "color": b.wall_color}
 
 
+def _junction(b: _Builder, a: Module | None, c: Module | None) -> tuple[float, float | None]:
+    """(half width, free height) of the opening from module ``a`` into the next module ``c``; a missing
+    neighbour (the course's start or end) closes the face: (0, None)."""
+    if a is None or c is None:
+        return 0.0, None
+    half = min(a.exit_half_m or a.half_width_m, c.entry_half_m or c.half_width_m)
+    return half, min(h for h in (a.exit_clear_m, c.entry_clear_m, b.room) if h is not None)
+
+
 def _frame_elements(b: _Builder, m: Module) -> list[dict[str, Any]]:
     """Floor and side walls of one module (local frame)."""
     top, base, hw, length = _top(b, m), m.z_low_m, m.half_width_m, m.length_m
@@ -249,18 +258,8 @@ def _assemble(b: _Builder, chain: list[tuple[Module, _Pose]]) -> dict[str, Any]:
         local = _frame_elements(b, m) + m.elements
         prev_m = chain[k - 1][0] if k > 0 else None
         next_m = chain[k + 1][0] if k + 1 < n else None
-        if prev_m is None:
-            local.append(_face_wall(b, m, False, 0.0, None))
-        else:
-            half = min(prev_m.exit_half_m or prev_m.half_width_m, m.entry_half_m or m.half_width_m)
-            clear = min(c for c in (prev_m.exit_clear_m, m.entry_clear_m, b.room) if c is not None)
-            local.append(_face_wall(b, m, False, half, clear))
-        if next_m is None:
-            local.append(_face_wall(b, m, True, 0.0, None))
-        else:
-            half = min(m.exit_half_m or m.half_width_m, next_m.entry_half_m or next_m.half_width_m)
-            clear = min(c for c in (m.exit_clear_m, next_m.entry_clear_m, b.room) if c is not None)
-            local.append(_face_wall(b, m, True, half, clear))
+        local.append(_face_wall(b, m, False, *_junction(b, prev_m, m)))
+        local.append(_face_wall(b, m, True, *_junction(b, m, next_m)))
         elements += [_transform_element(e, pose) for e in local if e is not None]
         movers += [_transform_mover(mv, pose) for mv in m.movers]
         pts = list(m.route)
