@@ -17,14 +17,17 @@ K·T steps over the seconds its ``collect`` took inside the actor.
 Projection to N nodes (one worker of K envs per node), from those measured figures. Synchronous PPO, as
 implemented: an update waits for the slowest worker, then learns, so per update::
 
-    t(N) = T·K / w  +  o  +  N·K·T / L          steps/s(N) = N·K·T / t(N)
+    t(N) = T·K / w  +  o  +  N·K·T·B / bw  +  N·K·T / L          steps/s(N) = N·K·T / t(N)
 
-with w the measured per-worker rollout steps/s, L the learner's samples/s and o the measured per-update
-Ray overhead (ray_1's collect time minus its worker's rollout time: weights broadcast, request, result
-transfer). As N grows, steps/s(N) tends to L: **the learner is the bound**. The model assumes every node
-as fast as this one's workers, a network that carries N·K·T·28 KB per update in the overhead o (RGB-D:
-64·64·3 uint8 + 64·64 float32 = 28,672 B per step; docs/scale.md gives the bandwidth this needs), and no
-overlap of rollout and learning (an asynchronous pipeline would reach min(N·w, L)).
+with w the measured rollout steps/s of a worker that has the machine to itself (ray_1's), L the
+learner's samples/s, o the measured per-update Ray overhead (ray_1's collect time minus its worker's
+rollout time: weights broadcast, request, result hand-over through the local object store), B the bytes
+of one step's observation (RGB-D: 64·64·3 uint8 + 64·64 float32 = 28,672 B) and bw the bandwidth into
+the learner's node (``--network-gbit``, default 10). As N grows, steps/s(N) tends to
+1 / (B/bw + 1/L): with a CPU learner L is far below bw/B (10 Gbit/s carries ~43,600 RGB-D steps/s),
+so **the learner is the bound**; a learner faster than bw/B would move the bound to the network. The
+model assumes every node as fast as this one, a fixed o, and no overlap of rollout and learning (an
+asynchronous pipeline would reach min(N·w, L, bw/B)).
 
 Ray runs with a throw-away auth token (RAY_AUTH_TOKEN), so nothing is written to ~/.ray. The 1-minute
 load average is recorded before and after. The last line printed is one JSON object.
@@ -97,10 +100,12 @@ class Run:
         return out
 
 
-def project(nodes: int, k: int, t: int, worker_sps: float, learner_sps: float, overhead_s: float) -> float:
+def project(nodes: int, k: int, t: int, worker_sps: float, learner_sps: float, overhead_s: float,
+            bytes_per_step: int, network_bytes_per_s: float) -> float:
     """steps/s of N nodes under the synchronous model of the module doc."""
-    per_update = t * k / worker_sps + overhead_s + nodes * k * t / learner_sps
-    return nodes * k * t / per_update
+    samples = nodes * k * t
+    per_update = t * k / worker_sps + overhead_s + samples * bytes_per_step / network_bytes_per_s + samples / learner_sps
+    return samples / per_update
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -113,6 +118,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--epochs", type=int, default=None, help="PPO epochs (default: 4; --quick: 2)")
     p.add_argument("--updates", type=int, default=None, help="timed updates per trainer (default: 4; --quick: 2)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--network-gbit", type=float, default=10.0, help="bandwidth into the learner's node for the "
+                   "projection, Gbit/s (default: 10)")
     args = p.parse_args(argv)
     k = args.envs_per_worker or (4 if args.quick else 8)
     t = args.horizon or (32 if args.quick else 64)
@@ -150,10 +157,13 @@ def main(argv: list[str] | None = None) -> dict:
         ray.shutdown()
     s = {r.name: r.stats() for r in runs_}
     learner = sum(r.steps for r in runs_) / sum(r.update_s for r in runs_)
-    worker_sps = float(np.mean(s["ray_1"]["worker_steps_per_s"] + s["ray_2"]["worker_steps_per_s"]))
+    worker_sps = float(s["ray_1"]["worker_steps_per_s"][0])
     overhead = s["ray_1"]["overhead_s_per_update"]
-    projection = {str(n): round(project(n, k, t, worker_sps, learner, overhead), 1) for n in PROJECT_NODES}
     obs_bytes = {"depth": 64 * 64 * 4, "rgb": 64 * 64 * 3, "rgbd": 64 * 64 * 7}[args.obs]
+    bw = args.network_gbit * 1e9 / 8
+    projection = {str(n): round(project(n, k, t, worker_sps, learner, overhead, obs_bytes, bw), 1)
+                  for n in PROJECT_NODES}
+    bound = 1.0 / (obs_bytes / bw + 1.0 / learner)
     result = {
         "benchmark": "scale_throughput", "cpu": cpu_model(), "cores": os.cpu_count(),
         "load_1min_before": round(load_before, 2), "load_1min_after": round(_load(), 2),
@@ -168,16 +178,18 @@ def main(argv: list[str] | None = None) -> dict:
                                "ray_2": [round(x, 1) for x in s["ray_2"]["worker_steps_per_s"]]},
         "ray_overhead_s_per_update": round(overhead, 4),
         "projection_steps_per_s": projection,
-        "projection_model": "t(N) = T*K/w + o + N*K*T/L; steps/s = N*K*T/t(N) -> L (learner-bound) as N grows",
-        "learner_bound_steps_per_s": round(learner, 1),
-        "bytes_per_step": obs_bytes, "learner_ingest_MB_per_s_at_bound": round(learner * obs_bytes / 1e6, 2),
+        "projection_model": "t(N) = T*K/w + o + N*K*T*B/bw + N*K*T/L; steps/s = N*K*T/t(N) -> 1/(B/bw + 1/L)",
+        "projection_worker_steps_per_s": round(worker_sps, 1), "network_gbit": args.network_gbit,
+        "bound_steps_per_s": round(bound, 1), "bound": "learner" if 1.0 / learner > obs_bytes / bw else "network",
+        "network_steps_per_s": round(bw / obs_bytes, 1),
+        "bytes_per_step": obs_bytes, "learner_ingest_MB_per_s_at_bound": round(bound * obs_bytes / 1e6, 2),
         "setup_s": round(setup_s, 1), "total_s": round(time.perf_counter() - t_start, 1),
     }
     for name in ("local", "ray_1", "ray_2"):
         r = s[name]
         print(f"{name:6s} {r['steps_per_s']:8.1f} env-steps/s  (rollout {r['rollout_s']:.2f} s, "
               f"update {r['update_s']:.2f} s over {updates} updates)", file=sys.stderr)
-    print(f"learner {learner:.1f} samples/s; worker rollout steps/s {worker_sps:.1f}; Ray overhead "
+    print(f"learner {learner:.1f} samples/s; a lone worker's rollout steps/s {worker_sps:.1f}; Ray overhead "
           f"{overhead * 1e3:.0f} ms/update; projection {projection}", file=sys.stderr)
     print(json.dumps(result))
     return result

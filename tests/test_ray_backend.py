@@ -300,3 +300,28 @@ def test_driver_sigkill_then_resume_matches_an_uninterrupted_local_run(ray_local
     _equal(a["extra"]["env_states"][0], b["extra"]["env_state"])
     ea = (tmp_path / "k" / "episodes.csv").read_text()
     assert ea == (tmp_path / "local" / "episodes.csv").read_text()
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_a_ray_run_checkpoints_exits_cleanly_and_stops_every_worker(tmp_path):
+    """Ctrl-C in a terminal sends SIGINT to the whole foreground process group. The run starts its own local
+    Ray instance (no --address); it finishes the update, checkpoints, exits 0, and no worker outlives it."""
+    cmd = [sys.executable, "-m", "scannav", "train", *ARGS, "--backend", "ray", "--workers", "2", "--envs-per-worker",
+           "1", "--checkpoint-every", "1", "--total-steps", "1000000", "--name", "c", "--runs-dir", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    out: list[str] = []
+    reader = threading.Thread(target=lambda: out.extend(proc.stdout), daemon=True)
+    reader.start()
+    deadline = time.time() + 300
+    while time.time() < deadline and not runs.list_checkpoints(tmp_path / "c"):
+        if proc.poll() is not None:
+            pytest.fail("train exited early: " + "".join(out))
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGINT)
+    assert proc.wait(timeout=120) == 0, "".join(out)
+    reader.join(timeout=10)
+    text = "".join(out)
+    assert "interrupted" in text
+    data = runs.load_checkpoint(runs.latest_checkpoint(tmp_path / "c"))
+    assert 0 < data["counters"]["global_step"] < 1_000_000
+    assert not _wait_gone(_worker_pids(text)), "workers outlived the run"
