@@ -201,6 +201,19 @@ class TestTwoWorkers:
         _equal(ref_css, col.css.state_dict())
         col.collect(model, rng, 16)  # and training goes on with the new worker
 
+    def test_episode_mode_pads_the_shorter_workers_and_learns(self, two_workers):
+        col, model, rng = two_workers
+        r, eps = col.collect(model, rng, None)  # one whole episode per env; workers end at different steps
+        t = r.valid.shape[0]
+        assert r.valid.shape == (t, 4) and len(eps) == 4 and sorted(e.env_index for e in eps) == [0, 1, 2, 3]
+        done = r.terminated | r.truncated
+        for j in range(4):
+            last = np.flatnonzero(r.valid[:, j])[-1]
+            assert done[last, j] and r.valid[: last + 1, j].all() and not r.valid[last + 1:, j].any()
+        batch = r.to_batch(0.99, 0.95)
+        assert batch.size == int(r.valid.sum())
+        assert max(e.global_step for e in eps) <= col.global_step
+
 
 def test_too_many_workers_for_the_cluster_is_a_clear_error(ray_local):
     with pytest.raises(ValueError, match="never be scheduled"):
@@ -237,6 +250,12 @@ def test_cli_ray_run_resumes_on_ray_and_locally(ray_local, tmp_path, capsys):
     # Ray options without --backend ray are refused.
     assert main(["train", *ARGS, "--workers", "2", "--name", "x", "--runs-dir", rd]) == 2
     assert "need --backend ray" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = capsys.readouterr().out
+    for opt in ("--backend", "--workers", "--envs-per-worker", "--address", "--worker-cpus", "--worker-threads",
+                "--device", "--amp"):
+        assert opt in text, opt
 
 
 def _pids_alive(pids) -> list[int]:

@@ -54,7 +54,12 @@ def check_new_run(run_dir: Path) -> None:
 
 
 def _ray_collector(course: str, env_cfg, train_cfg, ray_cfg, procgen):
-    from ..agent.ray_backend import RayRolloutCollector  # the only place the CLI reaches Ray
+    try:
+        from ..agent.ray_backend import RayRolloutCollector  # the only place the CLI reaches Ray
+    except ModuleNotFoundError as e:
+        if e.name != "ray":
+            raise
+        raise ValueError("--backend ray needs Ray: pip install 'scannav[ray]'") from e
 
     return RayRolloutCollector(course, env_cfg, train_cfg, ray_cfg, procgen)
 
