@@ -69,7 +69,7 @@ def test_env_card_names_every_shipped_course():
 
 def test_package_docstring_names_every_gymnasium_id():
     ids = re.findall(r"``(ScanNav-\w+-v\d+)``", flat(scannav.__doc__))
-    assert sorted(ids) == sorted(scannav.COURSE_IDS)
+    assert sorted(ids) == sorted([*scannav.COURSE_IDS, scannav.PROCGEN_ID])
 
 
 @pytest.fixture(scope="module")
