@@ -35,7 +35,7 @@ episodes they finish, which the driver then applies to its table in worker order
 within a worker (``v_k <- (v_k + G) / 2`` each). During a rollout a worker sees its own outcomes,
 not yet the other workers'. The reward scaler (``PPOConfig.normalize_reward``) is the driver's too:
 workers return raw rewards. A procgen course stream (pool, curriculum) is per worker: worker i > 0
-draws generator seeds from its own block of the stream (:class:`_WorkerCourseStream`).
+draws generator seeds from its own block of the stream (``CourseStream(first_k=...)``).
 
 Faults. Every rollout returns the worker's full state (env state, episode sums, current
 observations), which the driver keeps. If a worker dies (``ray.kill``, SIGKILL of its process, a
@@ -58,6 +58,7 @@ import numpy as np
 import ray
 import torch
 
+from ..env.factory import PROCGEN, make_vector_env
 from .config import RayConfig, TrainConfig
 from .networks import ActorCritic
 from .rollout import EpisodeRecord, Rollout
@@ -98,37 +99,12 @@ class _RecordingCSSTable:
         return log
 
 
-PROCGEN = "procgen"
-"""The course name of generated courses (as :data:`scannav.reproduce.train.PROCGEN`)."""
-
-
-def make_worker_envs(course: str, env_cfg, num_envs: int, procgen=None):
-    """A worker's vector env: :class:`~scannav.env.procgen_env.ProcgenVectorEnv` for ``course == "procgen"``,
-    else :class:`~scannav.env.vector_env.ScanNavVectorEnv` (what :func:`scannav.reproduce.train.make_envs`
-    builds; that module imports this one, so this one does not import it)."""
-    if course == PROCGEN:
-        from ..env.procgen_env import ProcgenVectorEnv
-
-        return ProcgenVectorEnv(num_envs, config=env_cfg, procgen=procgen)
-    from ..env.vector_env import ScanNavVectorEnv
-
-    return ScanNavVectorEnv(course, num_envs=num_envs, config=env_cfg)
-
-
 def _worker_course_stream(pcfg, worker: int, num_workers: int):
     """Worker ``worker``'s procgen course stream: its own draw generator and its own block of the
     stream's generator seeds, so that N workers do not fly the same courses (worker 0: the local stream)."""
     from ..env.procgen_env import STREAM_STRIDE, CourseStream
 
-    offset = worker * (STREAM_STRIDE // max(num_workers, 1))
-
-    class _WorkerCourseStream(CourseStream):
-        def _new_spec(self) -> tuple:
-            kind, seed, d = super()._new_spec()
-            base = self.cfg.seed * STREAM_STRIDE
-            return (kind, base + (seed - base + offset) % STREAM_STRIDE, d)
-
-    return _WorkerCourseStream(pcfg, seed=worker)
+    return CourseStream(pcfg, seed=worker, first_k=worker * (STREAM_STRIDE // max(num_workers, 1)))
 
 
 class RolloutWorker:
@@ -160,7 +136,7 @@ class RolloutWorker:
             from ..env.procgen_env import ProcgenEnvConfig
 
             procgen = config_from_dict(ProcgenEnvConfig, spec["procgen"], where="ray worker: procgen")
-        self.venv = make_worker_envs(spec["course"], env_cfg, self.num_envs, procgen)
+        self.venv = make_vector_env(spec["course"], env_cfg, self.num_envs, procgen)
         if spec["course"] == PROCGEN and self.index > 0:
             self.venv.task.stream = _worker_course_stream(procgen, self.index, int(spec["num_workers"]))
         self.css_log = _RecordingCSSTable.install(self.venv.css_table)

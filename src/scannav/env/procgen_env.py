@@ -135,10 +135,12 @@ def random_noise(rng: np.random.Generator, prob: float) -> NoiseConfig:
 class CourseStream:
     """The seeded supply of courses for one env (see module doc); state is plain data for checkpoints."""
 
-    def __init__(self, cfg: ProcgenEnvConfig, seed: int | None = None):
+    def __init__(self, cfg: ProcgenEnvConfig, seed: int | None = None, first_k: int = 0):
+        """``seed`` is mixed into the draw generator; ``first_k`` is the stream position of the first course
+        (parallel streams, e.g. Ray workers, start at different positions so that they fly different courses)."""
         self.cfg = cfg
         self.rng = np.random.default_rng([cfg.seed, 0xC0FFEE] + ([] if seed is None else [int(seed)]))
-        self.next_k = 0
+        self.next_k = int(first_k)
         self.difficulty = float(cfg.difficulty)
         self.recent: deque[bool] = deque(maxlen=cfg.curriculum_window)
         self.since_change = 0

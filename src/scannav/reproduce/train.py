@@ -18,23 +18,15 @@ import time
 from pathlib import Path
 
 from ..configio import config_from_dict, config_to_dict
-
-
-PROCGEN = "procgen"
-"""The ``course`` name that trains on generated courses (:mod:`scannav.env.procgen_env`)."""
+from ..env.factory import PROCGEN
 
 
 def make_envs(course: str, env_cfg, num_envs: int, procgen=None):
     """The native vector env (on generated courses when ``course == "procgen"``, configured by ``procgen``,
     a :class:`~scannav.env.procgen_env.ProcgenEnvConfig`), and the hooks that put its full state into checkpoints."""
-    if course == PROCGEN:
-        from ..env.procgen_env import ProcgenVectorEnv
+    from ..env.factory import make_vector_env
 
-        venv = ProcgenVectorEnv(num_envs, config=env_cfg, procgen=procgen)
-    else:
-        from ..env.vector_env import ScanNavVectorEnv
-
-        venv = ScanNavVectorEnv(course, num_envs=num_envs, config=env_cfg)
+    venv = make_vector_env(course, env_cfg, num_envs, procgen)
 
     def load(extra: dict) -> bool:
         if "env_state" not in extra:
