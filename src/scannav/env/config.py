@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from ..config import WorldConfig
 from ..perception.obstacles import DetectorConfig
+from .goal import GoalConfig
 from .noise import NoiseConfig
 from .rewards import RewardConfig
 from .starts import StartConfig
@@ -35,6 +36,11 @@ class EnvConfig:
     """End the episode on an onboard-detected collision, as in the paper (§3: collision is terminal)."""
     goal_reached_requires_no_crash: bool = True
     """A step that reaches the goal but also makes ground-truth contact counts as a crash, not a success."""
+    goal_obs: bool = False
+    """Add the observation key ``goal`` (body-frame unit vector to the next waypoint plus its distance, see
+    :mod:`scannav.env.goal`). Off by default: the paper's SCAN sees RGB-D only (§3)."""
+    goal: GoalConfig = field(default_factory=GoalConfig)
+    """Waypoints, reach radius, distance clip and noise of the goal observation (used only with ``goal_obs``)."""
 
     def __post_init__(self) -> None:
         if self.obs_mode not in OBS_MODES:
