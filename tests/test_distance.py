@@ -154,3 +154,22 @@ def test_polyline_sampling_and_clearance():
     g = _geom(box((0, 0, 0), (1, 1, 1)))
     dmin, at, s, prim = polyline_clearance(g, np.array([[-5.0, 1.5, 0], [5.0, 1.5, 0]]), 0.05)
     assert dmin == pytest.approx(0.5) and abs(at[0]) <= 1 + 1e-9 and s == 0 and prim == 0
+
+
+def test_fused_kernel_with_broad_phase_equals_the_numpy_reference_on_a_generated_course():
+    """signed_distance (broad phase + the fused numba kernel) against the numpy primitive_sdf over every
+    primitive, on a generated course (hundreds of boxes and cylinders, yawed) with movers displaced."""
+    from scannav.world.distance import primitive_sdf
+    from scannav.world.procgen import generate_course
+
+    course = generate_course(0, 1.0)  # two movers
+    g = course.geometry
+    rng = np.random.default_rng(0)
+    lo, hi = np.asarray(course.bounds.lo_m), np.asarray(course.bounds.hi_m)
+    pts = np.vstack([rng.uniform(lo, hi, size=(1500, 3)), course.route_m])
+    off = rng.normal(0.0, 0.5, size=(max(g.n_movers, 1), 3))
+    for offsets in (None, off):
+        ref = primitive_sdf(g, pts, offsets)
+        d, k = signed_distance(g, pts, offsets)
+        np.testing.assert_allclose(d, ref.min(axis=1), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ref[np.arange(len(pts)), k], d, rtol=0, atol=1e-12)

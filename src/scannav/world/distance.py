@@ -16,14 +16,17 @@ Frames and units: world frame, metres.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from .geometry import KIND_BOX, KIND_CYL, Geometry
 
-_CHUNK = 256
-"""Points per block: keeps the (points x primitives) temporaries small, and along a route (2 cm
-samples) a block spans about 5 m, so the broad phase of :func:`signed_distance` keeps only the
-primitives near it."""
+_CHUNK = 96
+"""Points per block of :func:`signed_distance`: along a route sampled every 2-10 cm a block spans
+about 2-10 m, so its broad phase keeps only the primitives near it (fewer points per block cost
+more Python overhead per point; measured on generated courses, 96 is the fastest of 48/96/256)."""
 
 
 def world_centers_m(geometry: Geometry, offsets_m: np.ndarray | None = None) -> np.ndarray:
@@ -49,7 +52,7 @@ def primitive_sdf(geometry: Geometry, points_world_m: np.ndarray, offsets_m: np.
     p = np.asarray(points_world_m, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"points_world_m has shape {p.shape}, expected (P, 3)")
-    if np.any(~np.isin(geometry.kind, (KIND_BOX, KIND_CYL))):
+    if not np.all((geometry.kind == KIND_BOX) | (geometry.kind == KIND_CYL)):
         raise ValueError("geometry.kind holds an unknown primitive kind")
     sel = slice(None) if prims is None else np.asarray(prims, dtype=np.int64)
     c = world_centers_m(geometry, offsets_m)[sel]
@@ -88,8 +91,13 @@ def signed_distance(geometry: Geometry, points_world_m: np.ndarray,
     idx = np.full(len(p), -1, dtype=np.int64)
     if geometry.n == 0:
         return dist, idx
-    world_centers_m(geometry, offsets_m)  # validates offsets_m before aabb_m indexes with it
+    if not np.all((geometry.kind == KIND_BOX) | (geometry.kind == KIND_CYL)):
+        raise ValueError("geometry.kind holds an unknown primitive kind")
+    centers = world_centers_m(geometry, offsets_m)  # validates offsets_m before aabb_m indexes with it
     lo, hi = geometry.aabb_m(offsets_m)
+    cos, sin = np.cos(geometry.yaw_rad), np.sin(geometry.yaw_rad)
+    is_box = geometry.kind == KIND_BOX
+    d_c, k_c = np.empty(1), np.empty(1, dtype=np.int64)  # the nearest surface to a chunk's centre
     for s in range(0, len(p), _CHUNK):
         chunk = p[s:s + _CHUNK]
         # Broad phase (exact, not an approximation): every point of the chunk is within d(c) + r of
@@ -98,13 +106,41 @@ def signed_distance(geometry: Geometry, points_world_m: np.ndarray,
         c_lo, c_hi = chunk.min(axis=0), chunk.max(axis=0)
         gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo - c_hi, c_lo - hi)), axis=1)
         centre = 0.5 * (c_lo + c_hi)
-        ub = float(primitive_sdf(geometry, centre[None], offsets_m).min()) + float(np.linalg.norm(c_hi - c_lo))
+        _min_sdf_kernel(centre[None], centers, geometry.half_m, cos, sin, is_box, d_c, k_c)
+        ub = float(d_c[0]) + float(np.linalg.norm(c_hi - c_lo))
         cand = np.flatnonzero(gap <= max(ub, 0.0) + 1e-9)
-        sdf = primitive_sdf(geometry, chunk, offsets_m, cand)
-        k = np.argmin(sdf, axis=1)
-        idx[s:s + _CHUNK] = cand[k]
-        dist[s:s + _CHUNK] = sdf[np.arange(len(k)), k]
+        _min_sdf_kernel(chunk, centers[cand], geometry.half_m[cand], cos[cand], sin[cand], is_box[cand],
+                        dist[s:s + _CHUNK], idx[s:s + _CHUNK])
+        idx[s:s + _CHUNK] = cand[idx[s:s + _CHUNK]]
     return dist, idx
+
+
+@njit(cache=True, nogil=True)
+def _min_sdf_kernel(p, c, half, cos, sin, is_box, out_dist, out_idx):  # pragma: no cover - compiled
+    """Minimum over primitives of :func:`primitive_sdf`'s formula, fused (no (P, K) temporaries).
+
+    The same per-primitive SDF as the numpy reference, evaluated in the same order of operations;
+    ``tests/test_distance.py`` checks the two agree. Ties keep the lowest index, as ``argmin``.
+    """
+    for i in range(p.shape[0]):
+        best, arg = np.inf, -1
+        for k in range(c.shape[0]):
+            dx, dy, dz = p[i, 0] - c[k, 0], p[i, 1] - c[k, 1], p[i, 2] - c[k, 2]
+            if is_box[k]:
+                lx = abs(cos[k] * dx + sin[k] * dy)
+                ly = abs(-sin[k] * dx + cos[k] * dy)
+                qy = ly - half[k, 1]
+            else:
+                lx = math.hypot(dx, dy)
+                qy = -np.inf
+            qx = lx - half[k, 0]
+            qz = abs(dz) - half[k, 2]
+            ox, oy, oz = max(qx, 0.0), max(qy, 0.0), max(qz, 0.0)
+            d = math.sqrt(ox * ox + oy * oy + oz * oz) + min(max(max(qx, qy), qz), 0.0)
+            if d < best:
+                best, arg = d, k
+        out_dist[i] = best
+        out_idx[i] = arg
 
 
 def sample_polyline(polyline_m: np.ndarray, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
