@@ -5,6 +5,14 @@ vector env (dm_control's Task/Physics split: :class:`~scannav.world.world.WorldB
 is the physics, this module is the task). Everything heavy is a batched numba
 kernel: the flight sweep, the ray caster and the RANSAC detector all take the
 whole batch in one call; the per-env Python work is only reward bookkeeping.
+
+With ``EnvConfig.goal_obs`` the task also tracks each drone's waypoint list (the
+goal-conditioned "navigator", beyond the paper, see :mod:`scannav.env.goal`): a
+:class:`~scannav.env.goal.WaypointTracker` advanced after every step, and the
+body-frame goal vector of the observation key ``goal``. Its optional noise comes
+from per-env generators of its own, so that switching ``goal_obs`` off leaves
+every other random stream, and so every seeded result, exactly as before.
+Success stays the course's goal region (paper §3); the waypoints only guide.
 """
 
 from __future__ import annotations
@@ -20,8 +28,12 @@ from ..world.route import Route
 from ..world.world import WorldBatch
 from . import rewards as R
 from .config import EnvConfig
+from .goal import GOAL_KEY, WaypointTracker, first_waypoint_ahead, goal_observation, route_waypoints
 from .noise import apply_noise
 from .starts import CSSTable, StartSampler, StartState
+
+GOAL_RNG_TAG = 0x60A1
+"""Goal-noise generators are ``default_rng([seed, GOAL_RNG_TAG])``: their own streams, apart from the env's."""
 
 
 @dataclass
@@ -76,6 +88,16 @@ class TaskBatch:
         self.ep_terms = {t: np.zeros(n) for t in R.TERMS}
         self.ep_path_m = np.zeros(n)
         self.frame = None
+        # The goal observation (only with goal_obs: nothing is built or drawn otherwise).
+        self.tracker: WaypointTracker | None = None
+        if cfg.goal_obs:
+            g = cfg.goal
+            self.goal_limit_m = g.distance_limit_m(cfg.world.camera.max_range_m)
+            self.default_waypoints_m, self.default_waypoint_s_m = route_waypoints(
+                course.route_m, g.waypoint_spacing_m, course.goal.region.center_m)
+            self.tracker = WaypointTracker(n, g.reach_radius_m)
+            self.goal_rngs = [np.random.default_rng([i, GOAL_RNG_TAG]) for i in range(n)]
+            self.goal_vec = np.zeros((n, 4), dtype=np.float32)
 
     # -- queries ---------------------------------------------------------------
     def area_index(self, pos_world_m: np.ndarray) -> np.ndarray:
@@ -89,14 +111,32 @@ class TaskBatch:
         """True where the position is inside the goal region (B,)."""
         return np.all((pos_world_m >= self._goal_lo) & (pos_world_m <= self._goal_hi), axis=1)
 
+    @property
+    def waypoint_index(self) -> np.ndarray:
+        """(B,) index of each drone's current target in its waypoint list (goal_obs only)."""
+        return self.tracker.index.copy()
+
+    @property
+    def target_world_m(self) -> np.ndarray:
+        """(B, 3) each drone's current target, world frame, metres (goal_obs only)."""
+        return self.tracker.target()
+
     # -- episode control ---------------------------------------------------------
     def seed(self, i: int, seed: int | None) -> None:
         """Re-seed env ``i``'s generator (Gymnasium's reset(seed=...))."""
         self.rngs[i] = np.random.default_rng(seed)
         self.samplers[i].restart_schedule()
+        if self.tracker is not None:
+            self.goal_rngs[i] = np.random.default_rng(None if seed is None else [int(seed), GOAL_RNG_TAG])
 
-    def reset(self, i: int, start: StartState | None = None) -> None:
-        """Start a new episode in env ``i`` from ``start`` or a sampled start state."""
+    def reset(self, i: int, start: StartState | None = None, waypoints: np.ndarray | None = None) -> None:
+        """Start a new episode in env ``i`` from ``start`` or a sampled start state.
+
+        With goal_obs, ``waypoints`` (K, 3) (already validated) is the episode's list; None = the default list
+        (the route every ``waypoint_spacing_m``), from the first waypoint ahead of the start's route position.
+        """
+        if waypoints is not None and self.tracker is None:
+            raise ValueError("waypoints need EnvConfig.goal_obs = True")
         rng = self.rngs[i]
         # Movers are re-drawn along their path first (paper §6), so RSP checks clearance against them.
         self.world.randomize_movers(i, rng)
@@ -112,6 +152,35 @@ class TaskBatch:
         self.ep_path_m[i] = 0.0
         for t in R.TERMS:
             self.ep_terms[t][i] = 0.0
+        if self.tracker is not None:
+            if waypoints is None:  # RSP/CSS starts lie mid-route: skip the waypoints behind the start
+                s0 = float(self.route.project(pos)[0])
+                self.tracker.reset(i, self.default_waypoints_m, first_waypoint_ahead(self.default_waypoint_s_m, s0))
+                self.tracker.update(self.world.pos_world_m, idx=i)
+                self.update_goal_obs(np.array([i]))
+            else:
+                self.set_waypoints(i, waypoints)
+
+    def set_waypoints(self, i: int, waypoints: np.ndarray) -> None:
+        """Env ``i`` follows ``waypoints`` (K, 3) (validated) from the first on, now; its goal vector follows."""
+        if self.tracker is None:
+            raise ValueError("waypoints need EnvConfig.goal_obs = True")
+        self.tracker.reset(i, waypoints, 0)
+        self.tracker.update(self.world.pos_world_m, idx=i)
+        self.update_goal_obs(np.array([i]))
+
+    def update_goal_obs(self, idx: np.ndarray | None = None) -> None:
+        """Recompute the goal vector of envs ``idx`` (default: all) from the tracker's current targets."""
+        w, g = self.world, self.cfg.goal
+        sel = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.int64)
+        tgt = self.tracker.target()
+        if g.direction_noise_std > 0 or g.distance_noise_std_m > 0:
+            for i in sel:  # each env draws its noise from its own goal generator (deterministic per seed)
+                self.goal_vec[i] = goal_observation(w.pos_world_m[i], w.rot_world_body[i], tgt[i], self.goal_limit_m,
+                                                    g, self.goal_rngs[i])[0]
+        else:
+            self.goal_vec[sel] = goal_observation(w.pos_world_m[sel], w.rot_world_body[sel], tgt[sel],
+                                                  self.goal_limit_m)
 
     def end_episode(self, i: int) -> None:
         """Feed env ``i``'s finished episode return to the CSS table (paper §3.1.2)."""
@@ -136,12 +205,23 @@ class TaskBatch:
             "starts": starts,
             "next_css": [sm._next_css for sm in self.samplers],
             "css": self.css_table.state_dict(),
+            **({} if self.tracker is None else {"goal": {
+                "tracker": self.tracker.state_dict(), "rngs": [r.bit_generator.state for r in self.goal_rngs],
+                "vec": self.goal_vec.copy()}}),
         }
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict` output (same course and batch size), then re-render."""
         if int(state["n"]) != self.n:
             raise ValueError(f"env state is for {state['n']} envs, this batch has {self.n}")
+        if ("goal" in state) != (self.tracker is not None):
+            raise ValueError(f"env state was saved with goal_obs = {'goal' in state}, this env has goal_obs = "
+                             f"{self.tracker is not None}")
+        if self.tracker is not None:
+            self.tracker.load_state_dict(state["goal"]["tracker"])
+            for r, st in zip(self.goal_rngs, state["goal"]["rngs"]):
+                r.bit_generator.state = st
+            self.goal_vec[...] = np.asarray(state["goal"]["vec"], dtype=np.float32)
         for k in self._WORLD_ARRAYS:
             getattr(self.world, k)[...] = np.asarray(state["world"][k])
         for k in self._TASK_ARRAYS:
@@ -215,6 +295,9 @@ class TaskBatch:
             self.ep_terms[t] += terms[t]
         terminated = crash | goal | (collision & self.cfg.terminate_on_collision)
         truncated = (self.ep_len >= self.max_steps) & ~terminated
+        if self.tracker is not None:  # advance reached waypoints, then the goal vector of the new poses
+            self.tracker.update(pos)
+            self.update_goal_obs()
         return StepOut(reward, terminated, truncated, terms, collision, crash, goal & ~crash, obstacle_distance_m)
 
     def observation(self, i: int | slice | None = None) -> dict[str, np.ndarray]:
@@ -226,4 +309,6 @@ class TaskBatch:
             out["rgb"] = f.rgb[sel]
         if self.cfg.obs_mode in ("depth", "rgbd"):
             out["depth"] = f.depth_m[sel][..., None]
+        if self.tracker is not None:
+            out[GOAL_KEY] = self.goal_vec[sel].copy()
         return out

@@ -188,11 +188,14 @@ class WaypointTracker:
         """(B, 3) current targets, world frame, metres."""
         return np.stack([w[k] for w, k in zip(self.waypoints, self.index)])
 
-    def update(self, pos_world_m: np.ndarray) -> np.ndarray:
-        """Advance past reached waypoints; returns (B,) how many each drone passed this call."""
+    def update(self, pos_world_m: np.ndarray, idx=None) -> np.ndarray:
+        """Advance past reached waypoints; returns (B,) how many each drone passed this call.
+
+        ``pos_world_m`` (B, 3); ``idx`` (optional) limits the update to those drones (the others' counts are 0).
+        """
         pos = np.asarray(pos_world_m, dtype=np.float64).reshape(self.n, 3)
         passed = np.zeros(self.n, dtype=np.int64)
-        for i in range(self.n):
+        for i in (range(self.n) if idx is None else np.atleast_1d(idx)):
             w = self.waypoints[i]
             while np.linalg.norm(w[self.index[i]] - pos[i]) <= self.reach_radius_m:
                 if self.index[i] == len(w) - 1:

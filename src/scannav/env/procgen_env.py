@@ -32,185 +32,28 @@ never reach the test seeds from ``TEST_SEED_BASE`` (10**6) up.
 
 from __future__ import annotations
 
-import math
-from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, replace
 
 import gymnasium as gym
 import numpy as np
 
-from ..world.course import Course
-from ..world.course_yaml import load_course
-from ..world.procgen import ProcgenConfig, generate_course
-from . import rewards as R
-from .config import EnvConfig
 from ..perception.obstacles import ObstacleDetector
 from ..sensors.camera import Camera
+from ..world.course import Course
 from ..world.route import Route
-from .core import StepOut, TaskBatch
+from . import rewards as R
+from .config import EnvConfig
+from .core import GOAL_RNG_TAG, StepOut, TaskBatch
+from .goal import GOAL_KEY
 from .noise import NoiseConfig, apply_noise_frames
+from .procgen_stream import (STREAM_STRIDE, TEST_SEED_BASE, VALIDATION_SEED_BASE, CourseStream,  # noqa: F401
+                             ProcgenEnvConfig, _spec, random_noise)
 from .scan_env import ScanNavEnv, make_spaces
 from .starts import CSSTable
 from .vector_env import ScanNavVectorEnv
 
-TEST_SEED_BASE = 1_000_000
-"""Generator seeds of held-out test courses start here; training streams stay below."""
-VALIDATION_SEED_BASE = 2_000_000
-"""Generator seeds of the validation courses (``scannav watch`` on a procgen run) start here."""
-STREAM_STRIDE = 100_000
-"""Courses per training stream: stream ``s`` uses generator seeds ``s * STREAM_STRIDE + k``."""
-
-
-@dataclass(frozen=True)
-class ProcgenEnvConfig:
-    """Where the courses of a procgen env come from (see module doc)."""
-
-    seed: int = 0
-    """Course stream seed (0..9 keeps clear of the test seeds)."""
-    difficulty: float = 0.5
-    """Difficulty in [0, 1] of generated courses (the curriculum's starting point)."""
-    difficulty_spread: float = 0.25
-    """Each new course's difficulty is drawn from [difficulty - spread, difficulty] (clipped to [0, 1]), so
-    easier courses stay in the mix."""
-    pool_size: int = 64
-    """Courses in the pool; 0 = a fresh course every episode."""
-    refresh_every_episodes: int = 16
-    """Finished episodes (over all sub-envs) between replacing the pool's oldest course."""
-    mix_courses: tuple[str, ...] = ()
-    """Fixed courses (shipped names or YAML paths) also flown, e.g. ("static", "dynamic")."""
-    mix_prob: float = 0.0
-    """Share of episodes that fly one of ``mix_courses``."""
-    curriculum: bool = False
-    """Move the difficulty of new courses by success rate."""
-    curriculum_window: int = 200
-    """Episodes the success rate is measured over (the difficulty changes at most once per window)."""
-    curriculum_up: float = 0.7
-    """Success rate above which the difficulty rises a step."""
-    curriculum_down: float = 0.6
-    """Success rate below which the difficulty falls a step."""
-    curriculum_step: float = 0.05
-    """Difficulty step."""
-    noise_randomisation: bool = False
-    """Draw camera-noise parameters per episode (paper §6.2); the episode's noise is off with 1 - noise_prob."""
-    noise_prob: float = 0.8
-    """Share of episodes with camera noise when ``noise_randomisation`` is on."""
-    generator: ProcgenConfig = field(default_factory=ProcgenConfig)
-    """Generator settings (its ``difficulty`` is replaced per course)."""
-
-    def __post_init__(self) -> None:
-        def bad(name: str, why: str) -> None:
-            raise ValueError(f"ProcgenEnvConfig.{name} {why}, got {getattr(self, name)!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < TEST_SEED_BASE // STREAM_STRIDE:
-            bad("seed", f"must be an integer in [0, {TEST_SEED_BASE // STREAM_STRIDE})")
-        for name in ("difficulty", "difficulty_spread", "mix_prob", "curriculum_up", "curriculum_down",
-                     "curriculum_step", "noise_prob"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= 1):
-                bad(name, "must be a number in [0, 1]")
-        for name, lo in (("pool_size", 0), ("refresh_every_episodes", 1), ("curriculum_window", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                bad(name, f"must be an integer >= {lo}")
-        if self.curriculum_down > self.curriculum_up:
-            bad("curriculum_down", f"must be <= curriculum_up {self.curriculum_up}")
-        if self.mix_prob > 0 and not self.mix_courses:
-            bad("mix_prob", "needs mix_courses")
-        if not isinstance(self.mix_courses, tuple):
-            bad("mix_courses", "must be a tuple of course names or paths")
-
-
-def random_noise(rng: np.random.Generator, prob: float) -> NoiseConfig:
-    """Camera noise for one episode (paper §6.2): off with 1 - ``prob``, else parameters spanning the default
-    profile to a Kinect-like one (disparity quantisation, up to 8% dropout, RGB noise up to 8 levels)."""
-    if rng.random() >= prob:
-        return NoiseConfig(enabled=False)
-    scale = float(rng.uniform(0.5, 3.0))
-    return NoiseConfig(
-        enabled=True, depth_sigma_base_m=0.0012 * scale, depth_sigma_quad_per_m=0.0019 * scale,
-        depth_dropout_prob=float(rng.uniform(0.0, 0.08)),
-        disparity_fb_px_m=float(rng.uniform(35.0, 60.0)) if rng.random() < 0.5 else 0.0,
-        rgb_noise_std=float(rng.uniform(0.0, 8.0)), rgb_brightness_jitter=float(rng.uniform(0.0, 0.25)))
-
-
-class CourseStream:
-    """The seeded supply of courses for one env (see module doc); state is plain data for checkpoints."""
-
-    def __init__(self, cfg: ProcgenEnvConfig, seed: int | None = None, first_k: int = 0):
-        """``seed`` is mixed into the draw generator; ``first_k`` is the stream position of the first course
-        (parallel streams, e.g. Ray workers, start at different positions so that they fly different courses)."""
-        self.cfg = cfg
-        self.rng = np.random.default_rng([cfg.seed, 0xC0FFEE] + ([] if seed is None else [int(seed)]))
-        self.next_k = int(first_k)
-        self.difficulty = float(cfg.difficulty)
-        self.recent: deque[bool] = deque(maxlen=cfg.curriculum_window)
-        self.since_change = 0
-        self.finished = 0
-        self._cache: dict[tuple, Course] = {}
-        self.pool: list[tuple] = [self._new_spec() for _ in range(cfg.pool_size)]
-        for spec in self.pool:  # generate the pool up front, off the stepping path
-            self.course(spec)
-
-    # A spec names a course reproducibly: ("gen", generator seed, difficulty) or ("fixed", name).
-    def _new_spec(self) -> tuple:
-        cfg = self.cfg
-        d = float(np.clip(self.difficulty - self.rng.uniform(0.0, cfg.difficulty_spread), 0.0, 1.0))
-        seed = cfg.seed * STREAM_STRIDE + self.next_k % STREAM_STRIDE
-        self.next_k += 1
-        return ("gen", int(seed), round(d, 4))
-
-    def course(self, spec: tuple) -> Course:
-        """The course a spec names (generated or loaded once, then cached while in use)."""
-        if spec not in self._cache:
-            if spec[0] == "gen":
-                self._cache[spec] = generate_course(spec[1], spec[2], self.cfg.generator)
-            else:
-                self._cache[spec] = load_course(spec[1])
-        return self._cache[spec]
-
-    def draw(self) -> tuple:
-        """The spec of the next episode's course."""
-        cfg = self.cfg
-        if cfg.mix_courses and self.rng.random() < cfg.mix_prob:
-            return ("fixed", cfg.mix_courses[int(self.rng.integers(len(cfg.mix_courses)))])
-        if cfg.pool_size == 0:
-            return self._new_spec()
-        return self.pool[int(self.rng.integers(len(self.pool)))]
-
-    def episode_done(self, success: bool, in_use: set) -> None:
-        """Count a finished episode: the pool refresh and the curriculum; drop cached courses not in use."""
-        cfg = self.cfg
-        self.finished += 1
-        if cfg.curriculum:
-            self.recent.append(bool(success))
-            self.since_change += 1
-            if self.since_change >= cfg.curriculum_window and len(self.recent) == cfg.curriculum_window:
-                rate = float(np.mean(self.recent))
-                step = cfg.curriculum_step if rate > cfg.curriculum_up else -cfg.curriculum_step if rate < cfg.curriculum_down else 0.0
-                if step:
-                    self.difficulty = float(np.clip(self.difficulty + step, 0.0, 1.0))
-                    self.since_change = 0
-        if cfg.pool_size and self.finished % cfg.refresh_every_episodes == 0:
-            self.pool.pop(0)
-            self.pool.append(self._new_spec())
-        keep = set(self.pool) | in_use
-        for spec in [s for s in self._cache if s not in keep and s[0] == "gen"]:  # fixed courses stay loaded
-            del self._cache[spec]
-
-    def state_dict(self) -> dict:
-        return {"rng": self.rng.bit_generator.state, "next_k": self.next_k, "difficulty": self.difficulty,
-                "recent": [bool(x) for x in self.recent], "since_change": self.since_change,
-                "finished": self.finished, "pool": [list(s) for s in self.pool]}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.rng.bit_generator.state = state["rng"]
-        self.next_k, self.difficulty = int(state["next_k"]), float(state["difficulty"])
-        self.recent = deque((bool(x) for x in state["recent"]), maxlen=self.cfg.curriculum_window)
-        self.since_change, self.finished = int(state["since_change"]), int(state["finished"])
-        self.pool = [_spec(s) for s in state["pool"]]
-
-
-def _spec(s) -> tuple:
-    return ("gen", int(s[1]), float(s[2])) if s[0] == "gen" else ("fixed", str(s[1]))
+__all__ = ["STREAM_STRIDE", "TEST_SEED_BASE", "VALIDATION_SEED_BASE", "CourseStream", "MultiCourseTask",
+           "ProcgenEnv", "ProcgenEnvConfig", "ProcgenVectorEnv", "random_noise"]
 
 
 class _Poses:
@@ -251,6 +94,8 @@ class MultiCourseTask:
         self.tasks = [self._task(s) for s in self.specs]
         for i, t in enumerate(self.tasks):
             t.rngs[0] = np.random.default_rng(i)
+            if t.tracker is not None:
+                t.goal_rngs[0] = np.random.default_rng([i, GOAL_RNG_TAG])
         self.noise = [cfg.noise] * n
         """Camera noise of each sub-env's current episode."""
         self.world = _Poses(self.tasks)
@@ -280,6 +125,8 @@ class MultiCourseTask:
     progress_m = property(lambda self: self._cat("progress_m"))
     starts = property(lambda self: [t.starts[0] for t in self.tasks])
     ep_terms = property(lambda self: {k: np.concatenate([t.ep_terms[k] for t in self.tasks]) for k in R.TERMS})
+    waypoint_index = property(lambda self: self._cat("waypoint_index"))
+    target_world_m = property(lambda self: self._cat("target_world_m"))
 
     @property
     def courses(self) -> list[Course]:
@@ -301,7 +148,7 @@ class MultiCourseTask:
         for spec in [k for k in self._kits if k not in self.stream._cache]:
             del self._kits[spec]
 
-    def reset(self, i: int, start=None) -> None:
+    def reset(self, i: int, start=None, waypoints=None) -> None:
         """Start env ``i``'s next episode on a course drawn from the stream (a new task if it changed)."""
         spec = self.stream.draw()
         old = self.tasks[i]
@@ -309,11 +156,13 @@ class MultiCourseTask:
             new = self._task(spec)
             new.rngs[0] = old.rngs[0]  # the env's own stream of randomness goes on
             new.samplers[0]._next_css = old.samplers[0]._next_css
+            if new.tracker is not None:
+                new.goal_rngs[0] = old.goal_rngs[0]
             self.tasks[i], self.specs[i] = new, spec
             self.world = _Poses(self.tasks)
         if self.pcfg.noise_randomisation:
             self.noise[i] = random_noise(self._noise_rng, self.pcfg.noise_prob)
-        self.tasks[i].reset(0, start)
+        self.tasks[i].reset(0, start, waypoints)
 
     # -- stepping -----------------------------------------------------------------------------------------
     def render(self, idx: np.ndarray | None = None, with_ids: bool = False) -> None:
@@ -353,6 +202,8 @@ class MultiCourseTask:
             out["rgb"] = self.rgb[sel]
         if self.cfg.obs_mode in ("depth", "rgbd"):
             out["depth"] = self.depth_m[sel][..., None]
+        if self.cfg.goal_obs:  # each sub-task's own waypoints on its own course
+            out[GOAL_KEY] = np.concatenate([t.goal_vec for t in self.tasks])[sel]
         return out
 
     # -- checkpointing --------------------------------------------------------------------------------------
@@ -381,7 +232,6 @@ class MultiCourseTask:
 
 
 def _noise_dict(n: NoiseConfig) -> dict:
-    from dataclasses import asdict
     return asdict(n)
 
 
@@ -406,6 +256,12 @@ class ProcgenVectorEnv(ScanNavVectorEnv):
         self.single_observation_space, self.single_action_space = make_spaces(cfg)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
+        self._next_waypoints: dict = {}
+
+    def set_waypoints(self, i: int, waypoints) -> None:
+        """Not available here: each episode flies another course (its default waypoints follow its route)."""
+        raise ValueError("ProcgenVectorEnv.set_waypoints: each episode flies a new generated course, so a fixed "
+                         "waypoint list cannot apply; the default list follows each course's route")
 
     @property
     def course(self) -> Course:  # type: ignore[override]
@@ -460,12 +316,15 @@ class ProcgenEnv(gym.Env):
 
     def _inner_for(self, spec: tuple, seed: int | None) -> ScanNavEnv:
         rng = None if self.inner is None else self.inner.task.rngs[0]
+        goal_rng = None if self.inner is None or self.inner.task.tracker is None else self.inner.task.goal_rngs[0]
         cfg = self.cfg
         if self.procgen.noise_randomisation:
             cfg = replace(cfg, noise=random_noise(self._noise_rng, self.procgen.noise_prob))
         inner = ScanNavEnv(self.stream.course(spec), config=cfg, css_table=self.css_table)
         if rng is not None and seed is None:
             inner.task.rngs[0] = rng  # the env's randomness goes on across courses
+            if goal_rng is not None:
+                inner.task.goal_rngs[0] = goal_rng
         return inner
 
     def step(self, action):

@@ -16,6 +16,7 @@ from ..world.world import as_real_array
 from . import rewards as R
 from .config import EnvConfig
 from .core import StepOut, TaskBatch
+from .goal import GOAL_KEY, goal_space_bounds, validate_waypoints
 from .starts import CSSTable, StartState
 
 
@@ -28,6 +29,9 @@ def make_spaces(cfg: EnvConfig) -> tuple[spaces.Dict, spaces.Box]:
         obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
     if cfg.obs_mode in ("depth", "rgbd"):
         obs["depth"] = spaces.Box(0.0, np.float32(cam.max_range_m), (h, w, 1), np.float32)
+    if cfg.goal_obs:  # body-frame unit vector to the target + distance (m), clipped (env/goal.py)
+        low, high = goal_space_bounds(cfg.goal.distance_limit_m(cam.max_range_m))
+        obs[GOAL_KEY] = spaces.Box(low, high, (4,), np.float32)
     return spaces.Dict(obs), spaces.Box(-1.0, 1.0, (3,), np.float32)
 
 
@@ -62,6 +66,8 @@ def reset_info(task: TaskBatch, i: int) -> dict[str, Any]:
         "episode_return": float(task.ep_return[i]),
         "episode_length": int(task.ep_len[i]),
         "path_length_m": float(task.ep_path_m[i]),
+        **({} if task.tracker is None else {"waypoint_index": int(task.tracker.index[i]),
+                                            "target_world_m": task.tracker.waypoints[i][task.tracker.index[i]].copy()}),
     }
 
 
@@ -94,6 +100,18 @@ class ScanNavEnv(gym.Env):
     ``Dict`` with, depending on ``obs_mode``, ``rgb``: ``Box(0, 255, (H, W, 3), uint8)``
     and/or ``depth``: ``Box(0, max_range_m, (H, W, 1), float32)`` z-depth in
     metres (no return reads ``max_range_m``). 64x64 by default (paper §3).
+    With ``goal_obs`` (off by default; the goal-conditioned "navigator", beyond
+    the paper) also ``goal``: ``Box([-1, -1, -1, 0], [1, 1, 1, D], (4,), float32)``,
+    the unit vector from the drone to its current target in the body frame
+    (x forward, y left, z up; it includes yaw and tilt) and the distance to it
+    in metres, clipped to D = ``goal.max_distance_m`` (default: the camera's
+    ``max_range_m``). The target is the next point of the episode's waypoint
+    list: by default the course route resampled every ``goal.waypoint_spacing_m``
+    (5.0 m) ending at the goal region's centre, from the first waypoint ahead of
+    the start; it advances once the drone is within ``goal.reach_radius_m``
+    (1.0 m) of it, and the last waypoint stays the target. Optional Gaussian
+    noise (``goal.direction_noise_std``, ``goal.distance_noise_std_m``) is drawn
+    from goal generators of its own, seeded with the env.
 
     ## Rewards
     The sum of four named terms, each reported as ``info["reward/<term>"]``
@@ -111,19 +129,26 @@ class ScanNavEnv(gym.Env):
     the course bounds) and, with it, ``start_yaw_rad`` (default: the course
     start heading). Other keys, a non-dict, or bad values raise ``ValueError``
     before anything changes (a bad seed: Gymnasium's ``error.Error``, likewise).
+    With ``goal_obs``, ``waypoints`` (a list of K >= 1 points [x, y, z] in the
+    world frame, metres, finite and inside the course bounds) replaces the
+    episode's default waypoint list; it combines with the start options.
 
     ## Episode End
     ``terminated`` on an onboard collision (obstacle distance below
     ``detector.threshold_m``, 0.45 m, from RANSAC-filtered depth points, paper
     §3), a ground-truth crash (contact or leaving the bounds) or reaching the
     goal. ``truncated`` only at the step limit ``max_steps`` (default: 2.5
-    times the steps of the route at full gas, plus 50).
+    times the steps of the route at full gas, plus 50). With ``goal_obs`` too,
+    success is reaching the course's goal region: the waypoints only guide, and
+    reaching the last one elsewhere ends nothing.
 
     ## Info
     ``reward/<term>``, ``collision`` (onboard), ``crash`` (ground truth),
     ``success``, ``obstacle_distance_m``, ``pos_world_m``, ``yaw_rad``,
     ``area``, ``progress_m``, ``start_kind``, ``start_subset``,
-    ``episode_return``, ``episode_length``, ``path_length_m``.
+    ``episode_return``, ``episode_length``, ``path_length_m``; with ``goal_obs``
+    also ``waypoint_index`` (the current target's index in the list) and
+    ``target_world_m`` (the target, world frame, metres).
 
     ## Arguments
     ``course``: name of a shipped course ("static", "dynamic", "unknown",
@@ -151,15 +176,16 @@ class ScanNavEnv(gym.Env):
         self._path: list[np.ndarray] = []
         self._topview = None
 
-    RESET_OPTIONS = ("start_pos_world_m", "start_yaw_rad")
+    RESET_OPTIONS = ("start_pos_world_m", "start_yaw_rad", "waypoints")
     """Keys :meth:`reset` takes in ``options``."""
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         start = self._start_from_options(options)  # validated before anything changes
+        waypoints = self._waypoints_from_options(options)
         super().reset(seed=seed)  # a bad seed raises gymnasium.error.Error here, still before any change
         if seed is not None:
             self.task.seed(0, seed)
-        self.task.reset(0, start)
+        self.task.reset(0, start, waypoints)
         self.task.render()
         self._path = [self.task.world.pos_world_m[0].copy()]
         return self.task.observation(0), reset_info(self.task, 0)
@@ -186,6 +212,28 @@ class ScanNavEnv(gym.Env):
         if "start_yaw_rad" in options:
             yaw = as_real_array(options["start_yaw_rad"], (), "reset options: start_yaw_rad")
         return StartState(pos.copy(), float(yaw), "D", -1)
+
+    def _waypoints_from_options(self, options) -> np.ndarray | None:
+        """The episode's waypoint list from reset ``options`` (None: the default list), or ValueError."""
+        if not options or "waypoints" not in options:
+            return None
+        if not self.cfg.goal_obs:
+            raise ValueError("reset options: waypoints need EnvConfig.goal_obs = True (this env has no goal "
+                             "observation)")
+        b = self.course.bounds
+        try:
+            return validate_waypoints(options["waypoints"], b.lo_m, b.hi_m)
+        except ValueError as e:
+            raise ValueError(f"reset options: {e}") from None
+
+    def set_waypoints(self, waypoints) -> dict[str, np.ndarray]:
+        """Replace the current episode's waypoint list now (e.g. a new mission goal mid-flight); returns the
+        new observation. ``waypoints`` as the reset option; needs goal_obs. ValueError before any change."""
+        if self.task.starts[0] is None:
+            raise RuntimeError("ScanNavEnv.set_waypoints before reset")
+        w = self._waypoints_from_options({"waypoints": waypoints})
+        self.task.set_waypoints(0, w)
+        return self.task.observation(0)
 
     def step(self, action):
         a = as_real_array(action, (3,), "action")  # ValueError before anything changes

@@ -10,6 +10,12 @@ Autoreset follows ``AutoresetMode.SAME_STEP``: when env i ends, the returned
 observation is already the first observation of its next episode, and the
 final observation and info are in ``info["final_obs"]`` / ``info["final_info"]``
 (masked by ``info["_final_obs"]``). The CSS table is shared by all N envs.
+
+With ``EnvConfig.goal_obs`` the observation has the key ``goal`` (N, 4) and the
+info ``waypoint_index`` (N,) and ``target_world_m`` (N, 3), as in
+:class:`~scannav.env.scan_env.ScanNavEnv`; each env follows its course's
+default waypoint list (:meth:`ScanNavVectorEnv.set_waypoints` gives one env its
+own list from its next episode on).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from ..world.world import as_real_array
 from . import rewards as R
 from .config import EnvConfig
 from .core import TaskBatch
+from .goal import validate_waypoints
 from .scan_env import make_spaces, resolve_course
 from .starts import CSSTable
 
@@ -50,6 +57,7 @@ class ScanNavVectorEnv(VectorEnv):
         self.single_observation_space, self.single_action_space = make_spaces(cfg)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
+        self._next_waypoints: dict[int, np.ndarray] = {}
 
     @property
     def css_table(self) -> CSSTable:
@@ -70,7 +78,7 @@ class ScanNavVectorEnv(VectorEnv):
             for i, s in enumerate(seeds):
                 self.task.seed(i, s)
         for i in range(self.num_envs):
-            self.task.reset(i)
+            self.task.reset(i, None, self._next_waypoints.get(i))
         self.task.render()
         return self._obs(), self._pose_info()
 
@@ -109,7 +117,7 @@ class ScanNavVectorEnv(VectorEnv):
             done_idx = np.flatnonzero(done)
             for i in done_idx:
                 self.task.end_episode(i)
-                self.task.reset(i)
+                self.task.reset(i, None, self._next_waypoints.get(int(i)))
             self.task.render(done_idx)
             info["final_obs"] = final_obs
             info["final_info"] = final_info
@@ -117,6 +125,20 @@ class ScanNavVectorEnv(VectorEnv):
             info["_final_info"] = done.copy()
         info.update(self._pose_info())
         return self._obs(), out.reward.astype(np.float64), out.terminated.copy(), out.truncated.copy(), info
+
+    def set_waypoints(self, i: int, waypoints) -> None:
+        """Env ``i`` follows ``waypoints`` (K >= 1 points [x, y, z], world frame, metres, inside its course's
+        bounds) in every episode from its next reset on; None goes back to the course's default list.
+        Needs goal_obs; ValueError naming the problem before anything changes."""
+        if not self.cfg.goal_obs:
+            raise ValueError("set_waypoints: waypoints need EnvConfig.goal_obs = True")
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.num_envs:
+            raise ValueError(f"set_waypoints: env index must be an int in [0, {self.num_envs}), got {i!r}")
+        if waypoints is None:
+            self._next_waypoints.pop(int(i), None)
+            return
+        b = self.course.bounds
+        self._next_waypoints[int(i)] = validate_waypoints(waypoints, b.lo_m, b.hi_m)
 
     def state_dict(self) -> dict:
         """The full state of all N episodes and the CSS table (for bit-identical resume)."""
@@ -144,5 +166,8 @@ class ScanNavVectorEnv(VectorEnv):
 
     def _pose_info(self) -> dict[str, np.ndarray]:
         t = self.task
-        return {"pos_world_m": t.world.pos_world_m.copy(), "yaw_rad": t.world.yaw_rad.copy(),
+        info = {"pos_world_m": t.world.pos_world_m.copy(), "yaw_rad": t.world.yaw_rad.copy(),
                 "area": t.best_area.copy(), "progress_m": t.progress_m.copy()}
+        if self.cfg.goal_obs:
+            info.update(waypoint_index=t.waypoint_index, target_world_m=t.target_world_m)
+        return info

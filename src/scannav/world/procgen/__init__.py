@@ -22,7 +22,9 @@ framework adds the floor, the side walls, the junction walls between modules
 of different widths or heights, the start wall and the goal wall with the red H
 sign (paper §3). Footprints never overlap, so each module's footprint is one
 *area* (consecutive route sections: the area reward and RSP/CSS work unchanged).
-Course start: the first module's entry; goal: in front of the sign.
+Course start: the first module's entry; goal: in front of the sign. With
+``ProcgenConfig.goal_anywhere`` the course is then cut to a random section of its
+route instead, start and goal anywhere reachable and no sign (:mod:`.anywhere`).
 
 The output is a course document in the YAML course format (docs/course_format.md),
 validated by the same checks as :func:`~scannav.world.course_yaml.load_course`
@@ -48,6 +50,7 @@ import yaml
 from ..course import Course
 from .config import (ALL_MODULES, GAP_MIN_M, OBSTACLE_MODULES, STOREY_M, TOPOLOGY_MODULES, WALL_T_M,
                      ProcgenConfig, ProcgenError)
+from .anywhere import ANYWHERE_TAG, cut_section
 from .layout import _Retry, _build_chain
 from .modules import OBSTACLE_BUILDERS, _Builder, _lerp
 
@@ -58,6 +61,8 @@ ROUTE_SPACING_M = 0.1
 """Route sampling step of the generator's clearance check, metres."""
 MAX_DRAWS = 20
 """Draws per seed before giving up (each draw that fails validation is redrawn with the next sub-seed)."""
+CUT_TRIES = 8
+"""Route sections tried per draw of a goals-anywhere course before the next draw."""
 
 
 def _checked(seed: Any, difficulty: Any, config: ProcgenConfig | None) -> ProcgenConfig:
@@ -79,6 +84,8 @@ def _checked(seed: Any, difficulty: Any, config: ProcgenConfig | None) -> Procge
                            f"{cfg.min_obstacle_modules}, {cfg.max_obstacle_modules}")
     if not 0.33 <= cfg.clearance_m <= 1.0:
         raise ProcgenError(f"clearance_m must be in [0.33, 1.0] (the drone radius is 0.33 m), got {cfg.clearance_m}")
+    if not (math.isfinite(cfg.goal_anywhere_min_m) and cfg.goal_anywhere_min_m > 0):
+        raise ProcgenError(f"goal_anywhere_min_m must be > 0, got {cfg.goal_anywhere_min_m}")
     return replace(cfg, difficulty=float(difficulty))
 
 
@@ -104,7 +111,7 @@ def _generate(seed: int, difficulty: float, config: ProcgenConfig | None, name: 
               ) -> tuple[dict[str, Any], Course]:
     from ..course_yaml import CourseError, course_from_dict
     cfg = _checked(seed, difficulty, config)
-    label = name or f"procgen_s{int(seed)}_d{cfg.difficulty:g}"
+    label = name or f"procgen_s{int(seed)}_d{cfg.difficulty:g}" + ("_anywhere" if cfg.goal_anywhere else "")
     last: Exception | None = None
     for draw in range(MAX_DRAWS):
         rng = np.random.default_rng([int(seed), draw, 0x5CA7])
@@ -118,14 +125,26 @@ def _generate(seed: int, difficulty: float, config: ProcgenConfig | None, name: 
                                              f"difficulty {cfg.difficulty:g}, draw {draw}.", **body}
         if not doc["movers"]:
             del doc["movers"]
+        check = dict(source=f"<procgen seed={int(seed)}>", drone_radius_m=cfg.clearance_m + 0.5 * ROUTE_SPACING_M,
+                     route_spacing_m=ROUTE_SPACING_M)
         try:
             # The route is checked every ROUTE_SPACING_M against clearance + half a step: the signed distance is
             # 1-Lipschitz, so the true clearance is >= clearance_m (5x fewer samples than the loader's 2 cm).
-            return doc, course_from_dict(doc, source=f"<procgen seed={int(seed)}>",
-                                         drone_radius_m=cfg.clearance_m + 0.5 * ROUTE_SPACING_M,
-                                         route_spacing_m=ROUTE_SPACING_M)
+            course = course_from_dict(doc, **check)
         except CourseError as e:  # a draw whose route came too close to something: redraw
             last = e
+            continue
+        if not cfg.goal_anywhere:
+            return doc, course
+        cut_rng = np.random.default_rng([int(seed), draw, ANYWHERE_TAG])
+        for _ in range(CUT_TRIES):  # a section whose start is too close to a mover's travel: cut another
+            cut = cut_section(doc, course, cut_rng, cfg.goal_anywhere_min_m)
+            if cut is None:
+                continue
+            try:
+                return cut, course_from_dict(cut, **check)
+            except CourseError as e:
+                last = e
     raise ProcgenError(f"seed {seed}: no valid course in {MAX_DRAWS} draws (last problem: {last})")
 
 

@@ -46,3 +46,9 @@ class ProcgenConfig:
     """Chance, before each obstacle module after the first, of a turn or a staircase (scaled up by difficulty)."""
     movers: bool = True
     """Whether moving walls and rising/falling nets may appear."""
+    goal_anywhere: bool = False
+    """"Goals anywhere" (goal-conditioned navigator, beyond the paper): cut the generated route to a random
+    section of at least ``goal_anywhere_min_m``, start at its beginning, put the goal region around its end,
+    keep the areas it passes through, and drop the H sign (:mod:`scannav.world.procgen.anywhere`)."""
+    goal_anywhere_min_m: float = 6.0
+    """Shortest route section of a goals-anywhere course, metres (the whole route if that is shorter)."""
