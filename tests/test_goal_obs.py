@@ -67,6 +67,20 @@ def test_goal_distance_is_clipped_and_on_target_is_zero():
     np.testing.assert_allclose(g, [[1, 0, 0, 10.0], [0, 0, 0, 0.0]])
 
 
+def test_noise_from_one_generator_per_drone_is_that_drones_own():
+    cfg = GoalConfig(direction_noise_std=0.2, distance_noise_std_m=0.5)
+    pos, rot, tgt = np.zeros((3, 3)), np.stack([rz(0.3 * k) for k in range(3)]), np.array([[3.0, 1, 0]] * 3)
+    rows = goal_observation(pos, rot, tgt, 10.0, cfg, [np.random.default_rng(k) for k in range(3)])
+    for k in range(3):
+        one = goal_observation(pos[k], rot[k], tgt[k], 10.0, cfg, np.random.default_rng(k))[0]
+        np.testing.assert_array_equal(rows[k], one)
+        assert abs(np.linalg.norm(rows[k][:3]) - 1.0) < 1e-6 and 0.0 <= rows[k][3] <= 10.0
+    with pytest.raises(ValueError, match="rng"):
+        goal_observation(pos, rot, tgt, 10.0, cfg)
+    with pytest.raises(ValueError, match="2 generators for 3 drones"):
+        goal_observation(pos, rot, tgt, 10.0, cfg, [np.random.default_rng(0)] * 2)
+
+
 def test_waypoints_advance_exactly_at_the_radius():
     t = WaypointTracker(3, reach_radius_m=1.0)
     for i in range(3):

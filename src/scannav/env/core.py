@@ -174,13 +174,9 @@ class TaskBatch:
         w, g = self.world, self.cfg.goal
         sel = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.int64)
         tgt = self.tracker.target()
-        if g.direction_noise_std > 0 or g.distance_noise_std_m > 0:
-            for i in sel:  # each env draws its noise from its own goal generator (deterministic per seed)
-                self.goal_vec[i] = goal_observation(w.pos_world_m[i], w.rot_world_body[i], tgt[i], self.goal_limit_m,
-                                                    g, self.goal_rngs[i])[0]
-        else:
-            self.goal_vec[sel] = goal_observation(w.pos_world_m[sel], w.rot_world_body[sel], tgt[sel],
-                                                  self.goal_limit_m)
+        # Each env draws its noise (if any) from its own goal generator: deterministic per seed.
+        self.goal_vec[sel] = goal_observation(w.pos_world_m[sel], w.rot_world_body[sel], tgt[sel], self.goal_limit_m,
+                                              g, [self.goal_rngs[i] for i in sel])
 
     def end_episode(self, i: int) -> None:
         """Feed env ``i``'s finished episode return to the CSS table (paper §3.1.2)."""

@@ -67,13 +67,14 @@ class GoalConfig:
 
 def goal_observation(pos_world_m: np.ndarray, rot_world_body: np.ndarray, target_world_m: np.ndarray,
                      max_distance_m: float, cfg: GoalConfig | None = None,
-                     rng: np.random.Generator | None = None) -> np.ndarray:
+                     rng: np.random.Generator | list[np.random.Generator] | None = None) -> np.ndarray:
     """The goal vectors (B, 4) float32 of B drones.
 
     ``pos_world_m`` (B, 3), ``rot_world_body`` (B, 3, 3) body-to-world rotations,
     ``target_world_m`` (B, 3). The offset is rotated into the body frame,
     ``R^T (target - pos)``, so it includes yaw and tilt. A drone on its target
-    gets the zero vector and distance 0. Noise (``cfg``'s stds) needs ``rng``.
+    gets the zero vector and distance 0. Noise (``cfg``'s stds) needs ``rng``: one generator for the
+    batch, or a list of B, one per drone (row i draws from ``rng[i]`` only, as a vector env's envs do).
     """
     pos = np.asarray(pos_world_m, dtype=np.float64).reshape(-1, 3)
     rot = np.asarray(rot_world_body, dtype=np.float64).reshape(-1, 3, 3)
@@ -85,15 +86,24 @@ def goal_observation(pos_world_m: np.ndarray, rot_world_body: np.ndarray, target
         if rng is None:
             raise ValueError("goal_observation: noise is configured but no rng was given")
         if cfg.direction_noise_std > 0:
-            noisy = unit + rng.normal(0.0, cfg.direction_noise_std, size=unit.shape)
+            noisy = unit + _normal(rng, cfg.direction_noise_std, unit.shape)
             n = np.linalg.norm(noisy, axis=1, keepdims=True)
             unit = np.divide(noisy, n, out=np.zeros_like(noisy), where=n > 1e-9)
         if cfg.distance_noise_std_m > 0:
-            dist = dist + rng.normal(0.0, cfg.distance_noise_std_m, size=dist.shape)
+            dist = dist + _normal(rng, cfg.distance_noise_std_m, dist.shape)
     out = np.empty((pos.shape[0], GOAL_DIM), dtype=np.float32)
     out[:, :3] = unit
     out[:, 3] = np.clip(dist, 0.0, max_distance_m)
     return out
+
+
+def _normal(rng, std: float, shape: tuple[int, ...]) -> np.ndarray:
+    """Gaussian noise of ``shape`` from one generator, or row by row from a list of ``shape[0]`` generators."""
+    if isinstance(rng, np.random.Generator):
+        return rng.normal(0.0, std, size=shape)
+    if len(rng) != shape[0]:
+        raise ValueError(f"goal_observation: {len(rng)} generators for {shape[0]} drones")
+    return np.array([r.normal(0.0, std, size=shape[1:]) for r in rng]).reshape(shape)
 
 
 def goal_space_bounds(max_distance_m: float) -> tuple[np.ndarray, np.ndarray]:

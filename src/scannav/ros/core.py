@@ -18,6 +18,15 @@ Each :meth:`PolicyCore.tick` (called at the watchdog rate, 50 Hz by default):
    with :func:`scannav.world.flight.action_to_waypoint` (forward step along the
    new heading, yaw change, altitude change).
 
+A *navigator* (a policy that reads ``goal``, :func:`scannav.ros.policy.policy_wants_goal`)
+also needs a target (:class:`scannav.ros.goal_input.GoalInput`, fed from the
+goal/path topics). Every tick with fresh inputs advances its waypoint list at
+the latest pose; while it has no target (none received yet, the list cleared,
+or the last waypoint reached) the node holds instead of running the policy,
+with the reason ``no goal yet`` / ``goal cleared`` / ``goal reached``. Flying
+resumes when a new goal or path arrives. The policy then gets the body-frame
+goal vector of the current target at the pose of the decision, as in training.
+
 Images are fitted to the policy's input size on arrival (centre crop to its
 aspect, then block reduction: mean for RGB, min for depth) and the depth
 camera's intrinsics are fitted the same way, then turned into the
@@ -37,13 +46,15 @@ from typing import Callable
 import numpy as np
 
 from scannav.config import CameraConfig, FlightConfig
+from scannav.env.goal import GOAL_KEY
 from scannav.env.rewards import RewardConfig, collision_reward
 from scannav.perception.obstacles import Detection, DetectorConfig, ObstacleDetector
 from scannav.threads import single_numba_thread
 from scannav.world.flight import action_to_waypoint
 
+from .goal_input import GoalInput, GoalStatus, goal_config_of
 from .image_codec import ImageFormatError, Intrinsics, camera_config_from_intrinsics, fit_image, fit_intrinsics
-from .policy import check_action, policy_image_hw, policy_obs_keys
+from .policy import check_action, policy_goal_max_distance_m, policy_image_hw, policy_obs_keys
 from .safety import HoldLatch, Pose, SafetyConfig, Watchdog
 
 FLY, HOLD = "fly", "hold"
@@ -77,6 +88,12 @@ class CoreConfig:
     """Seed of the detector's RANSAC Generator."""
     hfov_warn_deg: float = 5.0
     """Warn when the camera's fitted field of view differs from the template's by more than this, degrees."""
+    goal_reach_radius_m: float | None = None
+    """Navigators: a waypoint counts as reached within this distance, metres (None: the policy's
+    ``GoalConfig.reach_radius_m``, as in training)."""
+    goal_max_distance_m: float | None = None
+    """Navigators: clip of the goal vector's distance, metres (None: the policy's ``GoalConfig``, whose
+    default is the depth range the policy was trained with)."""
 
     def __post_init__(self) -> None:
         for name in ("rate_hz", "watchdog_hz"):
@@ -84,6 +101,10 @@ class CoreConfig:
                 raise ValueError(f"CoreConfig.{name} must be finite and > 0, got {getattr(self, name)}")
         if self.watchdog_hz < self.rate_hz:
             raise ValueError(f"CoreConfig.watchdog_hz ({self.watchdog_hz}) must be >= rate_hz ({self.rate_hz})")
+        for name in ("goal_reach_radius_m", "goal_max_distance_m"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"CoreConfig.{name} must be finite and > 0 (or None), got {v}")
 
 
 @dataclass(frozen=True)
@@ -106,6 +127,8 @@ class Command:
     """Reward terms computable on board (``collision``)."""
     latency_s: float = 0.0
     """Detection + policy + waypoint time, seconds."""
+    goal: GoalStatus | None = None
+    """Navigators: the target's status at this tick (None for a policy without a goal input)."""
 
 
 @dataclass(frozen=True)
@@ -128,6 +151,14 @@ class PolicyCore:
         self.needs_depth = "depth" in self.obs_keys or cfg.detect
         self.required = tuple(k for k in ("rgb", "depth") if k in self.obs_keys or (k == "depth" and self.needs_depth))
         self.required += ("odom",) + (("camera_info",) if self.needs_depth else ())
+        self.goal: GoalInput | None = None
+        """Navigators: the waypoint list and current target (None for a policy without a goal input)."""
+        if GOAL_KEY in self.obs_keys:
+            gcfg = goal_config_of(policy)
+            trained_range = getattr(policy, "max_range_m", None) or cfg.camera.max_range_m
+            self.goal = GoalInput(cfg.goal_reach_radius_m or gcfg.reach_radius_m,
+                                  cfg.goal_max_distance_m or policy_goal_max_distance_m(policy)
+                                  or gcfg.distance_limit_m(trained_range))
         self.watchdog = Watchdog(cfg.safety)
         self.latch = HoldLatch()
         self.listeners: list[Callable[[StepRecord], None]] = []
@@ -219,7 +250,15 @@ class PolicyCore:
             rgb, depth, detector = self._rgb, self._depth, self._detector
         reason = f"camera_info rejected: {cam_error}" if cam_error else verdict.reason
         if reason:
-            return self._hold(now_s, pose, reason)
+            return self._hold(now_s, pose, reason, self.goal.status() if self.goal is not None else None)
+        goal = None
+        if self.goal is not None:
+            goal = self.goal.update(pose.pos_world_m)  # every tick, so a waypoint passed between commands counts
+            if not goal.has_target:
+                if goal.reached and not (self.latch.holding and self.latch.reason == goal.hold_reason):
+                    self._log("info", f"goal reached: waypoint {goal.index + 1} of {goal.count} at "
+                                      f"{goal.distance_m:.2f} m")
+                return self._hold(now_s, pose, goal.hold_reason, goal)
         if now_s < self._next_cmd_s:
             return None
         t0 = time.perf_counter()
@@ -228,6 +267,8 @@ class PolicyCore:
             obs["rgb"] = rgb
         if "depth" in self.obs_keys:
             obs["depth"] = depth[:, :, None]
+        if goal is not None:
+            obs[GOAL_KEY] = self.goal.observation(pose.pos_world_m, pose.rot_world_body, goal.target_world_m)
         det = None
         if detector is not None:
             # One frame per tick: a numba pool only adds latency (scannav.threads). The setting is per
@@ -235,12 +276,12 @@ class PolicyCore:
             single_numba_thread()
             det = detector.detect(depth, pose.rot_world_body)
         if det is not None and det.collision and self.cfg.hold_on_collision:
-            return self._hold(now_s, pose, f"onboard collision (obstacle at {det.min_distance_m:.2f} m)")
+            return self._hold(now_s, pose, f"onboard collision (obstacle at {det.min_distance_m:.2f} m)", goal)
         try:
             action = check_action(self.policy.act(obs))
         except Exception as e:  # a policy bug must not take the node down: hold and report
             self._log("error", f"policy failed: {type(e).__name__}: {e}")
-            return self._hold(now_s, pose, f"policy error: {type(e).__name__}")
+            return self._hold(now_s, pose, f"policy error: {type(e).__name__}", goal)
         wp, wyaw = action_to_waypoint(action[None], pose.pos_world_m[None], np.array([pose.yaw_rad]),
                                       self.cfg.flight, self.cfg.z_max_m)
         terms = {"collision": collision_reward(det.collision, self.cfg.reward)} if det is not None else {}
@@ -248,7 +289,7 @@ class PolicyCore:
             self._log("info", f"resuming flight (held because: {self.latch.reason})")
         self.latch.release()
         self._schedule(now_s)
-        cmd = Command(FLY, wp[0], float(wyaw[0]), "", action, det, terms, time.perf_counter() - t0)
+        cmd = Command(FLY, wp[0], float(wyaw[0]), "", action, det, terms, time.perf_counter() - t0, goal)
         record = StepRecord(now_s, obs, pose, cmd)
         for fn in self.listeners:
             try:
@@ -264,7 +305,7 @@ class PolicyCore:
         else:
             self._next_cmd_s += self._period_s
 
-    def _hold(self, now_s: float, pose: Pose | None, reason: str) -> Command | None:
+    def _hold(self, now_s: float, pose: Pose | None, reason: str, goal: GoalStatus | None = None) -> Command | None:
         entering = not self.latch.holding
         hold = self.latch.engage(pose, reason)
         if hold is None:
@@ -274,4 +315,4 @@ class PolicyCore:
         if entering:
             self._log("warn", f"holding position: {reason}")
         self._next_cmd_s = now_s + self._period_s
-        return Command(HOLD, hold.pos_world_m.copy(), hold.yaw_rad, reason)
+        return Command(HOLD, hold.pos_world_m.copy(), hold.yaw_rad, reason, goal=goal)

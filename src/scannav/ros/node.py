@@ -13,6 +13,13 @@ one point); ``obstacle_distance`` (``std_msgs/Float32``, m), ``collision``
 (``std_msgs/Bool``) and ``diagnostics`` (``diagnostic_msgs/DiagnosticArray``:
 mode, hold reason, action, reward terms, latency).
 
+A navigator policy (one that reads ``goal``) also subscribes to ``goal``
+(``geometry_msgs/PoseStamped``, one target) and ``path`` (``nav_msgs/Path``,
+waypoints in order), both in the world frame; the newest message of either
+replaces the current list (:mod:`scannav.ros.goal_input`). It holds while it
+has no target and reports ``goal/*`` (state, waypoint index, distance, "goal
+reached") in its diagnostics. Other policies get neither subscription.
+
 The decisions (freshness watchdog, hold-position, detection, policy,
 waypoint) are in :class:`scannav.ros.core.PolicyCore`; this module only moves
 messages. Malformed messages are logged (throttled) and dropped; the node
@@ -33,7 +40,7 @@ from typing import Callable
 import rospy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Bool, Float32
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -42,6 +49,7 @@ from scannav.config import CameraConfig
 
 from . import msgs
 from .core import HOLD, Command, CoreConfig, PolicyCore
+from .goal_input import HOLD_REASONS, waypoints_from_goal, waypoints_from_path
 from .image_codec import decode_depth_m, decode_rgb
 from .online.config import add_learn_args, learn_requested, learner_config_from_args
 from .safety import SafetyConfig
@@ -117,6 +125,10 @@ class PolicyNode:
         if "depth" in self.core.required:
             self._subs.append(rospy.Subscriber(t.resolve("depth"), Image, self._on_depth, queue_size=1,
                                                buff_size=IMAGE_BUFF_BYTES))
+        if self.core.goal is not None:  # a navigator: its target comes from the goal and path topics
+            self.n_rejected.update(goal=0, path=0)
+            self._subs.append(rospy.Subscriber(t.resolve("goal"), PoseStamped, self._on_goal, queue_size=10))
+            self._subs.append(rospy.Subscriber(t.resolve("path"), Path, self._on_path, queue_size=10))
 
     # ----- logging -------------------------------------------------------------------------------
     def _log(self, level: str, msg: str) -> None:
@@ -155,6 +167,26 @@ class PolicyNode:
             self.core.set_odometry(msgs.pose_from_odometry(msg), time.monotonic())
         except ValueError as e:
             self._reject("odom", e)
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        self._set_goal(waypoints_from_goal, msg, "goal")
+
+    def _on_path(self, msg: Path) -> None:
+        self._set_goal(waypoints_from_path, msg, "path")
+
+    def _set_goal(self, convert, msg, stream: str) -> None:
+        try:
+            waypoints = convert(msg, self.cfg.world_frame)
+        except ValueError as e:  # the current list stays: a bad message must not redirect the drone
+            self.n_rejected[stream] += 1
+            rospy.logerr(f"{stream} rejected ({self.n_rejected[stream]} so far; the current target stays): {e}")
+            return
+        st = self.core.goal.set_waypoints(waypoints, stream)
+        if st.count:
+            rospy.loginfo(f"new {stream}: {st.count} waypoint(s) in {self.cfg.world_frame!r}, first "
+                          f"{waypoints[0].round(3).tolist()}, last {waypoints[-1].round(3).tolist()}")
+        else:
+            rospy.loginfo(f"empty {stream}: target cleared, holding")
 
     # ----- tick thread -----------------------------------------------------------------------
     def start(self) -> "PolicyNode":
@@ -206,7 +238,11 @@ class PolicyNode:
                    KeyValue("collision", str(bool(d.collision))), KeyValue("floor_found", str(bool(d.floor_found)))]
         kv += [KeyValue(f"reward/{k}", f"{v:.4f}") for k, v in cmd.reward_terms.items()]
         kv += [KeyValue(f"rejected/{k}", str(v)) for k, v in self.n_rejected.items()]
-        level = DiagnosticStatus.WARN if cmd.mode == HOLD else DiagnosticStatus.OK
+        if cmd.goal is not None:
+            kv += [KeyValue(k, v) for k, v in cmd.goal.key_values()]
+        # Holding for want of a target (none yet, cleared, goal reached) is the navigator working as meant: OK.
+        idle = cmd.goal is not None and cmd.reason in HOLD_REASONS.values()
+        level = DiagnosticStatus.WARN if cmd.mode == HOLD and not idle else DiagnosticStatus.OK
         status = DiagnosticStatus(level=level, name="scannav/policy", message=cmd.reason or cmd.mode,
                                   hardware_id=self.cfg.topics.mav, values=kv)
         return DiagnosticArray(header=msgs.header(stamp, ""), status=[status])
@@ -233,7 +269,8 @@ class PolicyNode:
         hold = self.core.latch.engage(self.core.pose, reason)  # the tick thread is stopped: the latch is ours
         if hold is None:
             return None
-        cmd = Command(HOLD, hold.pos_world_m.copy(), hold.yaw_rad, reason)
+        cmd = Command(HOLD, hold.pos_world_m.copy(), hold.yaw_rad, reason,
+                      goal=self.core.goal.status() if self.core.goal is not None else None)
         try:
             self.publish(cmd)
         except rospy.ROSException as e:  # topics already closed: say so once instead of a traceback
@@ -290,9 +327,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="take the ceiling from this course (name or YAML); with --learn also the route/area/goal rewards")
     p.add_argument("--no-detect", action="store_true", help="do not run the onboard obstacle detector")
     p.add_argument("--hold-on-collision", action="store_true", help="hold when the onboard detector flags a collision")
+    p.add_argument("--goal-reach-radius", type=float, default=None,
+                   help="navigators: a waypoint is reached within this distance, m (default: the policy's, as trained)")
+    p.add_argument("--goal-max-distance", type=float, default=None,
+                   help="navigators: clip of the goal distance fed to the policy, m (default: the policy's)")
     p.add_argument("--node-name", default="scannav_policy", help="ROS node name (default: scannav_policy)")
     add_topic_args(p, ("rgb", "depth", "camera_info", "odometry", "command_pose", "command_trajectory",
-                       "obstacle_distance", "collision", "diagnostics"))
+                       "obstacle_distance", "collision", "diagnostics", "goal", "path"))
     add_learn_args(p)  # --learn and its options (scannav.ros.online.config)
     return p
 
@@ -309,7 +350,8 @@ def config_from_args(args: argparse.Namespace) -> PolicyNodeConfig:
     core = CoreConfig(rate_hz=args.rate, watchdog_hz=args.watchdog_rate, camera=camera,
                       safety=SafetyConfig(max_image_age_s=args.max_image_age, max_odom_age_s=args.max_odom_age),
                       z_max_m=math.inf if z_max is None else z_max, detect=not args.no_detect,
-                      hold_on_collision=args.hold_on_collision)
+                      hold_on_collision=args.hold_on_collision, goal_reach_radius_m=args.goal_reach_radius,
+                      goal_max_distance_m=args.goal_max_distance)
     return PolicyNodeConfig(core=core, topics=topics_from_args(args), world_frame=args.world_frame,
                             publish_trajectory=not args.no_trajectory)
 
@@ -350,6 +392,10 @@ def main(argv: list[str] | None = None) -> int:
     rospy.on_shutdown(lambda: node.final_hold("shutdown"))
     rospy.loginfo(f"scannav policy node up: {args.policy} -> {cfg.topics.resolve('command_pose')} "
                   f"at {cfg.core.rate_hz} Hz")
+    if node.core.goal is not None:
+        g = node.core.goal
+        rospy.loginfo(f"navigator: goals on {cfg.topics.resolve('goal')} (PoseStamped) and {cfg.topics.resolve('path')} "
+                      f"(Path), frame {cfg.world_frame!r}; reach radius {g.reach_radius_m:g} m; holding until one arrives")
     rospy.spin()
     node.shutdown()
     if learner is not None:

@@ -6,8 +6,15 @@ A *policy* is any object with
   (gas, rotation, elevation) in [-1, 1] (paper §3), from one unbatched
   observation with keys ``rgb`` (H, W, 3) uint8 and/or ``depth`` (H, W, 1)
   float32 metres, exactly as :class:`scannav.env.scan_env.ScanNavEnv` emits;
-* optionally ``obs_keys`` (a tuple, subset of ``("rgb", "depth")``; default
-  both) and ``image_hw`` ((H, W); default the node's camera size).
+* optionally ``obs_keys`` (a tuple, subset of ``("rgb", "depth", "goal")``;
+  default ``("rgb", "depth")``) and ``image_hw`` ((H, W); default the node's
+  camera size).
+
+A *navigator* also reads ``goal``: the (4,) float32 body-frame unit vector to
+its current target plus the distance (:mod:`scannav.env.goal`). It is
+recognised by ``"goal"`` in ``obs_keys`` or by an input named ``goal`` of its
+onnxruntime session (:func:`policy_wants_goal`); the node then feeds the
+vector from its goal/path topics (:mod:`scannav.ros.goal_input`).
 
 The node serves the deterministic policy (the Gaussian's mean), as evaluation does.
 
@@ -28,7 +35,13 @@ from typing import Mapping, Protocol, runtime_checkable
 import numpy as np
 
 # torch-free: serving an ONNX policy needs numpy and onnxruntime only.
-from scannav.agent.onnx_policy import OBS_KEYS, load_onnx_policy
+from scannav.agent.onnx_policy import load_onnx_policy
+from scannav.env.goal import GOAL_KEY
+
+IMAGE_KEYS = ("rgb", "depth")
+"""The image observation keys."""
+POLICY_KEYS = IMAGE_KEYS + (GOAL_KEY,)
+"""Every observation key the node can feed, in the env's order."""
 
 TORCH_SUFFIXES = (".pt", ".pth", ".ckpt")
 ONNX_SUFFIXES = (".onnx",)
@@ -43,12 +56,48 @@ class Policy(Protocol):
         ...
 
 
+def policy_wants_goal(policy) -> bool:
+    """True for a navigator: an ONNX session with an input named ``goal``; else ``"goal"`` in its
+    ``obs_keys``/``input_keys``, or a true ``has_goal`` (scannav's loaded checkpoints)."""
+    session = getattr(policy, "session", None)
+    if session is not None and callable(getattr(session, "get_inputs", None)):
+        # Decided by the graph alone: OnnxPolicy's spec-based properties may import torch for a foreign graph.
+        return any(i.name == GOAL_KEY for i in session.get_inputs())
+    if GOAL_KEY in tuple(getattr(policy, "obs_keys", ())) or GOAL_KEY in tuple(getattr(policy, "input_keys", ())):
+        return True
+    return getattr(policy, "has_goal", False) is True
+
+
+def policy_goal_max_distance_m(policy) -> float | None:
+    """The goal distance clip a navigator was trained with, metres, where the policy records it (else None).
+
+    Looked up, without importing torch, as ``policy.goal_max_distance_m``, the
+    scannav ONNX metadata's ``goal_max_distance_m`` and a checkpoint's
+    ``spec.goal_max_distance_m``.
+    """
+    candidates = [getattr(policy, "goal_max_distance_m", None)]
+    meta = getattr(policy, "metadata", None)
+    if isinstance(meta, dict):
+        candidates.append(meta.get("goal_max_distance_m"))
+        if isinstance(meta.get("observation_space"), dict):
+            candidates.append(meta["observation_space"].get("goal_max_distance_m"))
+    spec = vars(policy).get("spec") if hasattr(policy, "__dict__") else None  # a field, never a property
+    candidates.append(getattr(spec, "goal_max_distance_m", None))
+    for c in candidates:
+        if isinstance(c, (int, float)) and c > 0 and np.isfinite(c):
+            return float(c)
+    return None
+
+
 def policy_obs_keys(policy) -> tuple[str, ...]:
-    """The observation keys ``policy`` reads (its ``obs_keys``, default both), validated."""
-    keys = tuple(getattr(policy, "obs_keys", OBS_KEYS))
-    if not keys or any(k not in OBS_KEYS for k in keys):
-        raise ValueError(f"policy.obs_keys must be a non-empty subset of {OBS_KEYS}, got {keys}")
-    return keys
+    """The observation keys ``policy`` reads (its ``obs_keys``, default rgb + depth; plus ``goal`` for a
+    navigator, :func:`policy_wants_goal`), validated, in :data:`POLICY_KEYS` order."""
+    keys = tuple(getattr(policy, "obs_keys", IMAGE_KEYS))
+    if not keys or any(k not in POLICY_KEYS for k in keys):
+        raise ValueError(f"policy.obs_keys must be a non-empty subset of {POLICY_KEYS}, got {keys}")
+    if GOAL_KEY not in keys and policy_wants_goal(policy):
+        keys += (GOAL_KEY,)
+    return tuple(k for k in POLICY_KEYS if k in keys)
 
 
 def policy_image_hw(policy, default_hw: tuple[int, int]) -> tuple[int, int]:
@@ -80,7 +129,8 @@ def smoke_test(policy, image_hw: tuple[int, int], where: str) -> None:
     Deployment should fail at start-up, not hold forever at the first frame.
     """
     h, w = policy_image_hw(policy, image_hw)
-    blank = {"rgb": np.zeros((h, w, 3), np.uint8), "depth": np.zeros((h, w, 1), np.float32)}
+    blank = {"rgb": np.zeros((h, w, 3), np.uint8), "depth": np.zeros((h, w, 1), np.float32),
+             GOAL_KEY: np.array([1.0, 0.0, 0.0, 1.0], np.float32)}  # ahead, 1 m
     try:
         check_action(policy.act({k: blank[k] for k in policy_obs_keys(policy)}))
     except Exception as e:  # any failure here means the node could never fly this policy

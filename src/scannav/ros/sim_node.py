@@ -8,7 +8,13 @@ on the names of :class:`scannav.ros.topics.Topics`:
 * ``rgb`` (rgb8), ``depth`` (32FC1 m or 16UC1 mm) and ``camera_info`` at
   ``camera_hz``, stamped with the render time, in ``camera_frame`` (the body ->
   camera mount is on ``/tf_static``);
-* ``gt_collision`` (``std_msgs/Bool``): ground-truth contact, for evaluation only.
+* ``gt_collision`` (``std_msgs/Bool``): ground-truth contact, for evaluation only;
+* with ``publish_waypoints`` (``--publish-waypoints``), ``path``
+  (``nav_msgs/Path``, latched, world frame): the course's default waypoint list,
+  its route resampled every ``waypoint_spacing_m`` and ending at the goal
+  region's centre (:func:`scannav.env.goal.route_waypoints`, what a navigator
+  is trained on), so a navigator policy node flies the course end to end. It
+  is published again after each ``reset``.
 
 It accepts ``command_pose`` (``PoseStamped``) and ``command_trajectory``
 (``MultiDOFJointTrajectory``; the last point is flown to) and flies toward the
@@ -28,13 +34,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import rospy
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Bool, Empty
 from tf2_msgs.msg import TFMessage
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from scannav.config import WorldConfig
+from scannav.env.goal import GoalConfig, route_waypoints
 from scannav.sensors.camera import rot_body_optical
 
 from . import msgs
@@ -62,8 +69,14 @@ class SimNodeConfig:
     """Optical frame of the images (x right, y down, z forward)."""
     seed: int | None = None
     """Seed for the movers' start state (None: the course's s0)."""
+    publish_waypoints: bool = False
+    """Publish the course's waypoints on ``path`` (latched; again after each reset) for a navigator."""
+    waypoint_spacing_m: float = GoalConfig().waypoint_spacing_m
+    """Spacing of those waypoints along the route, metres (training's default)."""
 
     def __post_init__(self) -> None:
+        if not self.waypoint_spacing_m > 0:
+            raise ValueError(f"SimNodeConfig.waypoint_spacing_m must be > 0, got {self.waypoint_spacing_m}")
         if not self.camera_hz > 0:
             raise ValueError(f"SimNodeConfig.camera_hz must be > 0, got {self.camera_hz}")
         if self.depth_encoding not in ("32FC1", "16UC1"):
@@ -98,6 +111,20 @@ class SimNode:
             cam.mount_pos_body_m, rot_body_optical(cam), rospy.Time.now(), cfg.body_frame, cfg.camera_frame)]))
         self.n_commands = 0
         """Commands accepted so far."""
+        self.waypoints_world_m = route_waypoints(course.route_m, cfg.waypoint_spacing_m,
+                                                 course.goal.region.center_m)[0]
+        """(K, 3) the course's default waypoint list (published on ``path`` with ``publish_waypoints``)."""
+        self.pub_path = (rospy.Publisher(t.resolve("path"), Path, queue_size=1, latch=True)
+                         if cfg.publish_waypoints else None)
+        self.publish_waypoints()
+
+    def publish_waypoints(self) -> None:
+        """Publish the course's waypoints on ``path`` (with ``publish_waypoints``; else nothing)."""
+        if self.pub_path is None:
+            return
+        stamp, frame = rospy.Time.now(), self.cfg.world_frame
+        poses = [msgs.pose_stamped(p, 0.0, stamp, frame) for p in self.waypoints_world_m]
+        self.pub_path.publish(Path(header=msgs.header(stamp, frame), poses=poses))
 
     # ----- commands (rospy threads) -------------------------------------------------------
     def _command(self, get, msg, what: str) -> None:
@@ -122,6 +149,7 @@ class SimNode:
     def _on_reset(self, _msg: Empty) -> None:
         with self._lock:
             self.sim.reset()
+        self.publish_waypoints()
         rospy.loginfo("sim reset to the course start")
 
     # ----- physics thread --------------------------------------------------------------------
@@ -172,8 +200,9 @@ class SimNode:
         for s in self._subs:
             s.unregister()
         for p in (self.pub_odom, self.pub_rgb, self.pub_depth, self.pub_info, self.pub_gt, self.pub_tf,
-                  self.pub_tf_static):
-            p.unregister()
+                  self.pub_tf_static, self.pub_path):
+            if p is not None:
+                p.unregister()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -187,9 +216,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--body-frame", default=d.body_frame)
     p.add_argument("--camera-frame", default=d.camera_frame)
     p.add_argument("--seed", type=int, default=None, help="seed of the movers' start state (default: the course's)")
+    p.add_argument("--publish-waypoints", action="store_true",
+                   help="publish the course's waypoints (route every --waypoint-spacing m, then the goal) on the "
+                        "path topic, latched and again after each reset, for a navigator policy node")
+    p.add_argument("--waypoint-spacing", type=float, default=d.waypoint_spacing_m,
+                   help=f"spacing of those waypoints along the route, m (default {d.waypoint_spacing_m:g})")
     p.add_argument("--node-name", default="scannav_sim", help="ROS node name (default: scannav_sim)")
     add_topic_args(p, ("rgb", "depth", "camera_info", "odometry", "command_pose", "command_trajectory",
-                       "gt_collision", "reset"))
+                       "gt_collision", "reset", "path"))
     return p
 
 
@@ -200,11 +234,14 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = SimNodeConfig(topics=topics_from_args(args), camera_hz=args.camera_rate,
                         depth_encoding=args.depth_encoding, world_frame=args.world_frame,
-                        body_frame=args.body_frame, camera_frame=args.camera_frame, seed=args.seed)
+                        body_frame=args.body_frame, camera_frame=args.camera_frame, seed=args.seed,
+                        publish_waypoints=args.publish_waypoints, waypoint_spacing_m=args.waypoint_spacing)
     course = load_course(args.course)
     rospy.init_node(args.node_name, anonymous=False)
     node = SimNode(course, cfg).start()
     rospy.loginfo(f"scannav sim node up: course {course.name}, odometry on {cfg.topics.resolve('odometry')}")
+    if cfg.publish_waypoints:
+        rospy.loginfo(f"course waypoints ({len(node.waypoints_world_m)}) on {cfg.topics.resolve('path')}")
     rospy.spin()
     node.shutdown()
     return 0

@@ -38,6 +38,11 @@ class Topics:
     """``std_msgs/Bool`` onboard collision flag (paper §3)."""
     diagnostics: str = "/{mav}/scan/diagnostics"
     """``diagnostic_msgs/DiagnosticArray``: mode (fly/hold and why), action, reward terms, latency."""
+    goal: str = "/{mav}/scan/goal"
+    """``geometry_msgs/PoseStamped`` to a navigator policy node: fly to this point (world frame)."""
+    path: str = "/{mav}/scan/path"
+    """``nav_msgs/Path`` to a navigator policy node: fly these waypoints in order (world frame); the sim node
+    can publish its course's waypoints here."""
     gt_collision: str = "/{mav}/sim/ground_truth_collision"
     """``std_msgs/Bool`` from the sim node: ground-truth contact (not used by the policy node)."""
     reset: str = "/{mav}/sim/reset"

@@ -393,6 +393,9 @@ def learner_from_path(policy_path: str | Path, run_dir: str | Path | None = None
                          "an ONNX export cannot be trained")
     ckpt = resolve_checkpoint(p)
     loaded = load_policy(ckpt)
+    if getattr(loaded, "has_goal", False) is True:
+        raise ValueError(f"--policy {p}: --learn does not train goal-conditioned (navigator) policies yet: the "
+                         "online batch and rewards know no goal; serve it without --learn")
     data = runs.load_checkpoint(ckpt)
     if run_dir is None:  # a checkpoint this learner wrote continues in its own folder
         own_run = ckpt.parent.name == "checkpoints" and "online" in (loaded.run_config or {})
