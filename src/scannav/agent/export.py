@@ -12,17 +12,25 @@ normalisation inside the graph, so a consumer feeds the env's raw observations:
   :class:`~scannav.agent.networks.ObsPreprocessor` does (RGB / 255, depth /
   range clamped to [0, 1]), with the scale factors folded into the first
   convolution's weights (see :class:`_PolicyMeanGraph`);
+* for a goal-conditioned policy (the navigator, issue 17) one more input,
+  ``goal`` float32 (B, 4): the env's goal vector, the body-frame unit vector
+  to the current target and the distance in metres, raw (the graph divides
+  the distance by its clip and clamps every entry to [-1, 1], as
+  :class:`~scannav.agent.networks.ObsPreprocessor` does);
 * outputs: ``action_mean`` (B, 3), the Gaussian mean, and ``action`` (B, 3),
   the mean clipped to [-1, 1] (the deterministic action the env is given), as
   the ONNX contract of :mod:`scannav.agent.onnx_policy` names them.
 
 The file's ``metadata_props`` (keys :data:`META_PREFIX` + name, values JSON)
-record the observation keys, image size, depth range, the learned log-std (so
+record the observation keys, image size, depth range, the goal input
+(``goal_max_distance_m``: its distance clip, null without one; ``inputs``: every
+input name in order), the learned log-std (so
 :class:`OnnxPolicy` can act stochastically), the source checkpoint, the run and
 train configs, the scannav version and the measured ONNX-vs-PyTorch parity.
 
 Every export is checked: random and extreme inputs (uint8 0/255, depth 0, the
-range, beyond the range) go through PyTorch and onnxruntime and the largest
+range, beyond the range; goal entries beyond [-1, 1] and distances beyond the
+clip) go through PyTorch and onnxruntime and the largest
 absolute difference must be <= :data:`PARITY_TOL`, else ValueError and no file.
 The file is written atomically (temp file + ``os.replace``).
 """
@@ -47,7 +55,7 @@ from .. import runs
 from .config import NetworkConfig
 from .inference import LoadedPolicy, load_policy
 from .networks import ActorCritic, obs_to_torch
-from .obs_spec import ObsSpec
+from .obs_spec import GOAL_DIM, GOAL_KEY, ObsSpec
 # The reader of these files; re-exported so that ``export.load_onnx_policy`` etc. keep working.
 from .onnx_policy import (INPUT_DTYPES, META_PREFIX, ONNX_FORMAT, ONNX_FORMAT_VERSION,  # noqa: F401
                           OUTPUT_NAMES, OnnxPolicy, load_onnx_policy, onnx_session, read_onnx_metadata)
@@ -70,14 +78,21 @@ class _PolicyMeanGraph(nn.Module):
     weights are scaled per input channel by 1/255 or 1/r. That drops two
     full-image multiplies; onnxruntime measured ~25% faster at batch 1
     (0.25 -> 0.18 ms median, 64x64 RGB-D, loaded 2-core VM).
+
+    A goal-conditioned network takes ``goal`` (B, 4) as its last input, scaled by
+    ``goal_scale`` and clamped to [-1, 1] here (four numbers: nothing to fold).
     """
 
     def __init__(self, model: ActorCritic, keys: tuple[str, ...]) -> None:
         super().__init__()
         pre = model.policy.pre
-        if tuple(keys) != tuple(pre.keys):
-            raise ValueError(f"export: observation keys {keys} differ from the network's {pre.keys}")
+        if tuple(keys) != tuple(pre.input_keys):
+            raise ValueError(f"export: observation keys {keys} differ from the network's {pre.input_keys}")
         self.keys = keys
+        if pre.goal_dim:
+            self.register_buffer("goal_scale", pre.goal_scale.detach().clone())
+        else:
+            self.goal_scale = None
         self.trunk = copy.deepcopy(model.policy.trunk)  # conv1 rescaled below; the model itself is untouched
         self.mean_head = model.policy.mean_head
         scale = [float(pre.rgb_scale)] * 3 if "rgb" in keys else []
@@ -89,14 +104,17 @@ class _PolicyMeanGraph(nn.Module):
         self.register_buffer("action_high", model.action_high.detach().clone())
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        parts = []
+        parts, goal = [], None
         for key, x in zip(self.keys, inputs):
             x = x.to(torch.float32)
+            if key == GOAL_KEY:
+                goal = torch.clamp(x * self.goal_scale, -1.0, 1.0)  # distance / its clip, as in training
+                continue
             if key == "depth":
                 x = torch.clamp(x, 0.0, self.max_range_m)  # beyond the range reads as the range, as in training
             parts.append(x.permute(0, 3, 1, 2))
         x = torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
-        mean = self.mean_head(self.trunk(x))
+        mean = self.mean_head(self.trunk(x, goal))
         return mean, torch.maximum(torch.minimum(mean, self.action_high), self.action_low)
 
 
@@ -180,14 +198,14 @@ def _export_graph(policy: LoadedPolicy, opset: int):
 
     spec = policy.spec
     space = spec.space(_network(policy))
-    keys = spec.keys
+    keys = spec.input_keys  # the image keys, then "goal" for a goal-conditioned policy
     graph = _PolicyMeanGraph(policy.model, keys).eval()
     example = tuple(torch.zeros((1,) + space.spaces[k].shape, dtype=torch.uint8 if k == "rgb" else torch.float32)
                     for k in keys)
     # Batch is dynamic; H and W are fixed when known (the ROS node reads the image size from the input
     # shape) and dynamic only for weights-only checkpoints, where just the trunk's feature cells are known.
     axes = {0: "batch"} if spec.height_px is not None else {0: "batch", 1: "height", 2: "width"}
-    dynamic = {k: axes for k in keys} | {o: {0: "batch"} for o in OUTPUT_NAMES}
+    dynamic = {k: ({0: "batch"} if k == GOAL_KEY else axes) for k in keys} | {o: {0: "batch"} for o in OUTPUT_NAMES}
     buf = io.BytesIO()
     with warnings.catch_warnings(), torch.inference_mode(False), torch.no_grad():
         # The TorchScript exporter: torch.export's (dynamo) needs onnxscript, which is not installed.
@@ -220,6 +238,7 @@ def _metadata(policy: LoadedPolicy) -> dict[str, str]:
         "format": ONNX_FORMAT, "format_version": ONNX_FORMAT_VERSION, "version": SCANNAV_VERSION,
         "obs_keys": list(spec.keys), "height_px": spec.height_px, "width_px": spec.width_px,
         "feature_cells": spec.cells, "max_range_m": spec.max_range_m,
+        "goal_max_distance_m": spec.goal_max_distance_m if spec.has_goal else None, "inputs": list(spec.input_keys),
         # float32 → Python float is exact, and JSON writes the shortest round-tripping repr.
         "log_std": [float(v) for v in log_std],
         "action_low": [float(v) for v in policy.model.action_low],
@@ -247,7 +266,10 @@ def _set_metadata(model, meta: dict[str, str]) -> None:
 def parity_inputs(spec: ObsSpec, rng: np.random.Generator, batch: int = 6,
                   network: NetworkConfig | None = None) -> dict[str, np.ndarray]:
     """Raw observations for the parity check: random, plus the extremes (uint8 0 and 255; depth 0, the
-    camera range and beyond it, where the graph's clamp must act) in the first rows of the batch."""
+    camera range and beyond it, where the graph's clamp must act) in the first rows of the batch.
+
+    A goal (B, 4) is drawn uniform in [-1.2, 1.2] per direction entry and [-0.1, 1.5] x the clip for the
+    distance, so the clamp acts there too; rows 0-2 hold the distances 0, the clip and twice it."""
     space = spec.space(network)
     obs: dict[str, np.ndarray] = {}
     for k in spec.keys:
@@ -262,13 +284,21 @@ def parity_inputs(spec: ObsSpec, rng: np.random.Generator, batch: int = 6,
             if batch >= 3:
                 x[0], x[1], x[2] = 0.0, rng_m, 2.0 * rng_m
         obs[k] = x
+    if spec.has_goal:
+        d = float(spec.goal_max_distance_m or 1.0)
+        g = np.empty((batch, GOAL_DIM), np.float32)
+        g[:, :3] = rng.uniform(-1.2, 1.2, (batch, 3))
+        g[:, 3] = rng.uniform(-0.1 * d, 1.5 * d, batch)
+        if batch >= 3:
+            g[0, 3], g[1, 3], g[2, 3] = 0.0, d, 2.0 * d
+        obs[GOAL_KEY] = g
     return obs
 
 
 def torch_mean(policy: LoadedPolicy, obs: dict[str, np.ndarray]) -> np.ndarray:
     """The PyTorch policy mean (B, 3) on raw batched observations (the parity reference)."""
     with torch.inference_mode():
-        return policy.model.policy(obs_to_torch(obs, policy.spec.keys)).numpy()
+        return policy.model.policy(obs_to_torch(obs, policy.spec.input_keys)).numpy()
 
 
 def check_parity(onnx_model: bytes | str | Path, policy: LoadedPolicy, tol: float = PARITY_TOL,
@@ -285,7 +315,7 @@ def check_parity(onnx_model: bytes | str | Path, policy: LoadedPolicy, tol: floa
         obs = parity_inputs(policy.spec, rng, batch, _network(policy))
         mean_ref = torch_mean(policy, obs)
         act_ref = np.clip(mean_ref, policy.model.action_low.numpy(), policy.model.action_high.numpy())
-        mean_onnx, act_onnx = sess.run(list(OUTPUT_NAMES), {k: obs[k] for k in policy.spec.keys})
+        mean_onnx, act_onnx = sess.run(list(OUTPUT_NAMES), {k: obs[k] for k in policy.spec.input_keys})
         for got, want, name in ((mean_onnx, mean_ref, "action_mean"), (act_onnx, act_ref, "action")):
             if got.shape != want.shape:
                 raise ValueError(f"ONNX parity: output {name!r} has shape {got.shape}, PyTorch gives {want.shape}")

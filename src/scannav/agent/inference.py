@@ -36,7 +36,7 @@ from .. import runs
 from ..runs import CheckpointError
 from .config import NetworkConfig, TrainConfig
 from .networks import OBS_KEYS, ActorCritic, obs_to_torch
-from .obs_spec import ObsSpec, check_compatible, spec_from_space, trunk_cells
+from .obs_spec import GOAL_DIM, ObsSpec, check_compatible, check_goal_obs, spec_from_space, trunk_cells
 
 PolicyFn = Callable[[dict, dict], np.ndarray]
 """(observation, info) -> action (3,), the type :func:`scannav.eval.episodes.fly_episode` flies."""
@@ -50,15 +50,23 @@ def _spec_from_run_config(run_config: dict[str, Any], network: NetworkConfig | N
     if isinstance(d, dict) and "keys" in d:
         keys = tuple(k for k in OBS_KEYS if k in d["keys"])
         h, w = int(d["height_px"]), int(d["width_px"])
-        return ObsSpec(keys, h, w, trunk_cells(h, w, network), d.get("max_range_m"))
+        goal_m = d.get("goal_max_distance_m")  # absent: a goal-blind policy (and every older checkpoint)
+        return ObsSpec(keys, h, w, trunk_cells(h, w, network), d.get("max_range_m"), has_goal=goal_m is not None,
+                       goal_max_distance_m=None if goal_m is None else float(goal_m))
     env = run_config.get("env")
     if isinstance(env, dict) and "obs_mode" in env:
         keys = {"depth": ("depth",), "rgb": ("rgb",), "rgbd": ("rgb", "depth")}.get(env["obs_mode"])
         cam = env.get("world", {}).get("camera", {}) if isinstance(env.get("world"), dict) else {}
         if keys is not None and {"width_px", "height_px"} <= set(cam):
             h, w = int(cam["height_px"]), int(cam["width_px"])
-            rng = float(cam.get("max_range_m", 10.0)) if "depth" in keys else None
-            return ObsSpec(keys, h, w, trunk_cells(h, w, network), rng)
+            cam_range_m = float(cam.get("max_range_m", 10.0))
+            rng = cam_range_m if "depth" in keys else None
+            goal_m = None
+            if env.get("goal_obs"):  # EnvConfig.goal_obs; the clip is GoalConfig.max_distance_m or the camera range
+                goal = env.get("goal") if isinstance(env.get("goal"), dict) else {}
+                goal_m = float(goal["max_distance_m"]) if goal.get("max_distance_m") is not None else cam_range_m
+            return ObsSpec(keys, h, w, trunk_cells(h, w, network), rng, has_goal=goal_m is not None,
+                           goal_max_distance_m=goal_m)
     return None
 
 
@@ -74,11 +82,18 @@ def _spec_from_weights(model_state: dict[str, Any], where: str) -> ObsSpec:
         raise CheckpointError(f"checkpoint {where}: first convolution has {conv1.shape[1]} input channels; "
                               "expected 1 (depth), 3 (rgb) or 4 (rgbd)")
     c2 = int(model_state["policy.trunk.conv2.weight"].shape[0])
-    flat = int(fc.shape[1])
+    goal_scale = model_state.get("policy.pre.goal_scale")  # only goal-conditioned networks have it
+    goal_m = None
+    if goal_scale is not None:
+        if tuple(goal_scale.shape) != (GOAL_DIM,) or not float(goal_scale[GOAL_DIM - 1]) > 0:
+            raise CheckpointError(f"checkpoint {where}: policy.pre.goal_scale is {goal_scale.tolist()}, "
+                                  f"expected ({GOAL_DIM},) with a positive distance scale")
+        goal_m = 1.0 / float(goal_scale[GOAL_DIM - 1])
+    flat = int(fc.shape[1]) - (GOAL_DIM if goal_m is not None else 0)  # the goal joins the conv features at fc
     if flat % c2:
         raise CheckpointError(f"checkpoint {where}: fc width {flat} is not a multiple of conv2 channels {c2}")
     rng = 1.0 / depth_scale if "depth" in keys and depth_scale > 0 else None
-    return ObsSpec(keys, None, None, flat // c2, rng)
+    return ObsSpec(keys, None, None, flat // c2, rng, has_goal=goal_m is not None, goal_max_distance_m=goal_m)
 
 
 @dataclass
@@ -102,8 +117,18 @@ class LoadedPolicy:
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
-        """Observation keys the networks read."""
+        """Image observation keys the networks read ("rgb" and/or "depth"; see :attr:`input_keys`)."""
         return self.spec.keys
+
+    @property
+    def has_goal(self) -> bool:
+        """Whether the policy also reads ``goal`` (4,): body-frame unit vector to the target + distance, m."""
+        return self.spec.has_goal
+
+    @property
+    def input_keys(self) -> tuple[str, ...]:
+        """Every observation key the policy reads: :attr:`obs_keys`, then ``goal`` if :attr:`has_goal`."""
+        return self.spec.input_keys
 
     @property
     def image_hw(self) -> tuple[int, int] | None:
@@ -132,6 +157,8 @@ class LoadedPolicy:
                     else f"(H, W, {want_c})"
                 raise ValueError(f"observation[{k!r}] has shape {shape}, policy {self.name} expects "
                                  f"{'(B, ) + ' if batched else ''}{want}")
+        if self.spec.has_goal:
+            check_goal_obs(obs, self.name, batched, int(np.shape(obs[self.spec.keys[0]])[0]) if batched else None)
 
     def act_batch(self, obs: dict[str, np.ndarray], deterministic: bool = True,
                   rng: np.random.Generator | None = None) -> np.ndarray:
@@ -145,7 +172,7 @@ class LoadedPolicy:
             noise = torch.from_numpy(rng.standard_normal((b, self.model.action_dim)).astype(np.float32))
         with torch.no_grad():
             # The policy network alone (ActorCritic.act would also run the value network): same mean and noise.
-            mean = self.model.policy(obs_to_torch(obs, self.spec.keys))
+            mean = self.model.policy(obs_to_torch(obs, self.spec.input_keys))
             action = mean if noise is None else mean + torch.exp(self.model.policy.log_std) * noise
             action = self.model.clip_action(action)
         return np.clip(action.numpy().astype(np.float32), -1.0, 1.0)
@@ -154,7 +181,7 @@ class LoadedPolicy:
             rng: np.random.Generator | None = None) -> np.ndarray:
         """Action (3,) in [-1, 1] for one observation (per key one (H, W, C) array)."""
         self._check_obs(obs, batched=False)
-        return self.act_batch({k: np.asarray(obs[k])[None] for k in self.spec.keys}, deterministic, rng)[0]
+        return self.act_batch({k: np.asarray(obs[k])[None] for k in self.spec.input_keys}, deterministic, rng)[0]
 
     def policy_fn(self, deterministic: bool = True, rng: np.random.Generator | None = None) -> PolicyFn:
         """(obs, info) -> action, for :func:`scannav.eval.episodes.fly_episode`."""

@@ -13,6 +13,16 @@ RGB by 1/255 and depth by the camera range read from the observation space's
 ``high`` (so a depth of ``max_range_m`` maps to 1). The scales are registered
 buffers, so they are part of the ``state_dict`` and travel with checkpoints.
 Channel order is RGB first, then depth (RGB-D).
+
+Goal-conditioned policies (the "navigator", beyond the paper; issue 17): when
+the observation space also has the key ``goal`` (:mod:`scannav.env.goal`:
+``Box((4,), float32)``, the body-frame unit vector to the current target plus
+the distance in metres, clipped to ``D`` = the Box's ``high[3]``), both networks
+normalise it (distance / D, every entry clamped to [-1, 1]; ``goal_scale`` is a
+buffer too) and concatenate it with the flattened conv features as the input of
+the 256-unit layer. The conv trunks are the paper's. A space without ``goal``
+gives exactly the paper's networks: the same parameters, buffers, shapes and
+draws from torch's RNG at initialisation, so older checkpoints load unchanged.
 """
 
 from __future__ import annotations
@@ -24,14 +34,23 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
+from ..env.goal import GOAL_DIM, GOAL_KEY  # numpy only
 from .config import NetworkConfig
 
 OBS_KEYS = ("rgb", "depth")
+
 LOG_2PI = math.log(2.0 * math.pi)
 
 
+Normalised = torch.Tensor | tuple[torch.Tensor, torch.Tensor]
+"""What :class:`ObsPreprocessor` gives: the image tensor (B, C, H, W), or (image, goal (B, 4)) with a goal."""
+
+
 class ObsPreprocessor(nn.Module):
-    """Dict of (B, H, W, C) arrays → normalised float tensor (B, C, H, W); RGB channels first, then depth."""
+    """Dict of (B, H, W, C) arrays → normalised float tensor (B, C, H, W); RGB channels first, then depth.
+
+    With a ``goal`` key in the space the output is the pair (image tensor, normalised goal (B, 4)).
+    """
 
     def __init__(self, observation_space: spaces.Dict) -> None:
         super().__init__()
@@ -66,8 +85,31 @@ class ObsPreprocessor(nn.Module):
         # Buffers, not constants: they are saved in the state_dict (normalisation stats travel with checkpoints).
         self.register_buffer("rgb_scale", torch.tensor(rgb_scale, dtype=torch.float32))
         self.register_buffer("depth_scale", torch.tensor(depth_scale, dtype=torch.float32))
+        self.goal_dim = 0
+        """Entries of the goal vector the networks read (0: no goal, the paper's networks)."""
+        if GOAL_KEY in observation_space.spaces:
+            goal_max_m = _goal_clip_m(observation_space.spaces[GOAL_KEY])
+            # Registered only with a goal, so that the paper's networks keep exactly their state_dict keys.
+            # (1, 1, 1, 1 / D): the unit vector as it is, the distance over its clip D.
+            self.register_buffer("goal_scale", torch.tensor([1.0, 1.0, 1.0, 1.0 / goal_max_m], dtype=torch.float32))
+            self.goal_dim = GOAL_DIM
+        self.input_keys: tuple[str, ...] = self.keys + ((GOAL_KEY,) if self.goal_dim else ())
+        """Every observation key read: the image keys, then ``goal`` if present."""
 
-    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+    def forward(self, obs: dict[str, torch.Tensor]) -> Normalised:
+        image = self._image(obs)
+        if not self.goal_dim:
+            return image
+        if GOAL_KEY not in obs:
+            raise ValueError(f"obs lacks key 'goal' that this goal-conditioned network reads (has {sorted(obs)})")
+        g = obs[GOAL_KEY]
+        if g.dim() != 2 or g.shape[1] != GOAL_DIM or g.shape[0] != image.shape[0]:
+            raise ValueError(f"obs['goal'] must be (B, {GOAL_DIM}) with the images' batch {image.shape[0]}, "
+                             f"got shape {tuple(g.shape)}")
+        # Distance / D; clamped like depth, so that noise beyond the clip cannot leave [-1, 1].
+        return image, torch.clamp(g.to(torch.float32) * self.goal_scale, -1.0, 1.0)
+
+    def _image(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         parts = []
         for key in self.keys:
             x = obs[key]
@@ -81,6 +123,19 @@ class ObsPreprocessor(nn.Module):
                 x = torch.clamp(x * self.depth_scale, 0.0, 1.0)
             parts.append(x.permute(0, 3, 1, 2))
         return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
+
+
+def _goal_clip_m(box: spaces.Space) -> float:
+    """The distance clip D (m) of a ``goal`` Box, its ``high[3]``; ValueError for anything but a (4,) Box with a
+    finite positive D. (The torch-free twin for specs is :func:`scannav.agent.obs_spec.goal_max_distance_of`.)"""
+    if not isinstance(box, spaces.Box) or box.shape != (GOAL_DIM,):
+        raise ValueError(f"observation_space['goal'] must be a Box of shape ({GOAL_DIM},) (unit vector to the "
+                         f"target in the body frame + distance, m), got {box}")
+    d = float(box.high[GOAL_DIM - 1])
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"observation_space['goal'].high[3] must be the finite positive distance clip in metres, "
+                         f"got {d}")
+    return d
 
 
 class ResidualBlock(nn.Module):
@@ -101,9 +156,14 @@ class ResidualBlock(nn.Module):
 
 class ConvTrunk(nn.Module):
     """conv → residual → conv → residual → flatten → fc(hidden) + ReLU (paper §3: two convolutional
-    layers enhanced by residual layers, one hidden layer of 256 ReLU units). Default 5x5/4 then 3x3/2."""
+    layers enhanced by residual layers, one hidden layer of 256 ReLU units). Default 5x5/4 then 3x3/2.
 
-    def __init__(self, in_channels: int, height_px: int, width_px: int, cfg: NetworkConfig) -> None:
+    ``goal_dim`` > 0 (the navigator): the normalised goal vector is concatenated with the flattened
+    conv features, so ``fc`` takes ``flat_dim + goal_dim`` inputs; 0 gives the paper's trunk exactly.
+    """
+
+    def __init__(self, in_channels: int, height_px: int, width_px: int, cfg: NetworkConfig,
+                 goal_dim: int = 0) -> None:
         super().__init__()
         k1, s1, k2, s2 = cfg.conv1_kernel, cfg.conv1_stride, cfg.conv2_kernel, cfg.conv2_stride
         self.conv1 = nn.Conv2d(in_channels, cfg.conv1_channels, k1, stride=s1, padding=k1 // 2)
@@ -113,22 +173,31 @@ class ConvTrunk(nn.Module):
         h2, w2 = trunk_output_hw(height_px, width_px, cfg)
         self.out_hw = (h2, w2)
         self.flat_dim = cfg.conv2_channels * h2 * w2
-        self.fc = nn.Linear(self.flat_dim, cfg.hidden_units)
+        self.goal_dim = int(goal_dim)
+        """Goal entries concatenated before ``fc`` (0: none)."""
+        self.fc = nn.Linear(self.flat_dim + self.goal_dim, cfg.hidden_units)
         self.autocast_bf16 = False
         """Compute in bfloat16 autocast (the trainer's TrainConfig.bf16); a runtime switch, not saved."""
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, goal: torch.Tensor | None = None) -> torch.Tensor:
+        """``x`` the normalised image (B, C, H, W); ``goal`` the normalised goal (B, goal_dim), needed iff goal_dim."""
+        if (goal is None) != (self.goal_dim == 0):
+            raise ValueError(f"ConvTrunk: goal_dim is {self.goal_dim} but a goal was "
+                             f"{'not ' if goal is None else ''}given")
         if self.autocast_bf16:
             # Only the trunk: the heads, the value regression target and the log-probs stay float32
             # (bf16 keeps ~3 digits, too coarse for a value of ~20 or a likelihood ratio).
             with torch.autocast("cpu", dtype=torch.bfloat16):
-                return self._features(x).float()
-        return self._features(x)
+                return self._features(x, goal).float()
+        return self._features(x, goal)
 
-    def _features(self, x: torch.Tensor) -> torch.Tensor:
+    def _features(self, x: torch.Tensor, goal: torch.Tensor | None) -> torch.Tensor:
         x = self.res1(torch.relu(self.conv1(x)))
-        x = torch.relu(self.res2(torch.relu(self.conv2(x))))
-        return torch.relu(self.fc(torch.flatten(x, 1)))
+        x = torch.flatten(torch.relu(self.res2(torch.relu(self.conv2(x)))), 1)
+        if goal is not None:
+            # Goal-conditioned SCAN (issue 17): the goal joins the image features before the 256-unit layer.
+            x = torch.cat([x, goal.to(x.dtype)], dim=1)
+        return torch.relu(self.fc(x))
 
 
 def trunk_output_hw(height_px: int, width_px: int, cfg: NetworkConfig) -> tuple[int, int]:
@@ -151,21 +220,26 @@ def _init_linear(layer: nn.Linear, gain: float) -> None:
     nn.init.zeros_(layer.bias)
 
 
+def _trunk_features(pre: ObsPreprocessor, trunk: ConvTrunk, obs) -> torch.Tensor:
+    """Features of a raw obs dict, or of ``pre``'s output (a tensor, or the (image, goal) pair)."""
+    x = obs if isinstance(obs, (torch.Tensor, tuple)) else pre(obs)
+    return trunk(*x) if isinstance(x, tuple) else trunk(x)
+
+
 class PolicyNet(nn.Module):
     """obs → action means (B, A); ``log_std`` (A,) is a learned parameter independent of the state."""
 
     def __init__(self, observation_space: spaces.Dict, action_dim: int, cfg: NetworkConfig) -> None:
         super().__init__()
         self.pre = ObsPreprocessor(observation_space)
-        self.trunk = ConvTrunk(self.pre.in_channels, self.pre.height_px, self.pre.width_px, cfg)
+        self.trunk = ConvTrunk(self.pre.in_channels, self.pre.height_px, self.pre.width_px, cfg, self.pre.goal_dim)
         self.mean_head = nn.Linear(cfg.hidden_units, action_dim)
         _init_linear(self.mean_head, 0.01)
         self.log_std = nn.Parameter(torch.full((action_dim,), float(cfg.init_log_std)))
 
-    def forward(self, obs: dict[str, torch.Tensor] | torch.Tensor) -> torch.Tensor:
-        """``obs`` is the raw dict, or a tensor already normalised by :attr:`pre` (the PPO update does that once)."""
-        x = obs if isinstance(obs, torch.Tensor) else self.pre(obs)
-        return self.mean_head(self.trunk(x))
+    def forward(self, obs: dict[str, torch.Tensor] | Normalised) -> torch.Tensor:
+        """``obs`` is the raw dict, or :attr:`pre`'s output (the PPO update normalises once)."""
+        return self.mean_head(_trunk_features(self.pre, self.trunk, obs))
 
 
 class ValueNet(nn.Module):
@@ -174,14 +248,13 @@ class ValueNet(nn.Module):
     def __init__(self, observation_space: spaces.Dict, cfg: NetworkConfig) -> None:
         super().__init__()
         self.pre = ObsPreprocessor(observation_space)
-        self.trunk = ConvTrunk(self.pre.in_channels, self.pre.height_px, self.pre.width_px, cfg)
+        self.trunk = ConvTrunk(self.pre.in_channels, self.pre.height_px, self.pre.width_px, cfg, self.pre.goal_dim)
         self.value_head = nn.Linear(cfg.hidden_units, 1)
         _init_linear(self.value_head, 1.0)
 
-    def forward(self, obs: dict[str, torch.Tensor] | torch.Tensor) -> torch.Tensor:
-        """``obs`` is the raw dict, or a tensor already normalised by :attr:`pre`."""
-        x = obs if isinstance(obs, torch.Tensor) else self.pre(obs)
-        return self.value_head(self.trunk(x)).squeeze(-1)
+    def forward(self, obs: dict[str, torch.Tensor] | Normalised) -> torch.Tensor:
+        """``obs`` is the raw dict, or :attr:`pre`'s output."""
+        return self.value_head(_trunk_features(self.pre, self.trunk, obs)).squeeze(-1)
 
 
 def gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
@@ -223,8 +296,13 @@ class ActorCritic(nn.Module):
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
-        """Observation keys the networks read."""
-        return self.policy.pre.keys
+        """Observation keys the networks read (the image keys, then ``goal`` for a goal-conditioned policy)."""
+        return self.policy.pre.input_keys
+
+    @property
+    def has_goal(self) -> bool:
+        """Whether the networks read the goal vector (the navigator)."""
+        return self.policy.pre.goal_dim > 0
 
     @torch.no_grad()
     def act(self, obs: dict[str, torch.Tensor], noise: torch.Tensor | None = None

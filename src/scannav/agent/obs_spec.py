@@ -5,6 +5,11 @@ ones (:mod:`scannav.agent.onnx_policy`): both import this module and neither
 imports the other for it. No torch at import: only :func:`trunk_cells` (the
 trunk's geometry lives with the network, :func:`scannav.agent.networks.trunk_output_hw`)
 and a failed check (:class:`~scannav.runs.CheckpointError`) import it.
+
+A goal-conditioned policy (the navigator, issue 17) also reads the key
+``goal`` (:mod:`scannav.env.goal`): :attr:`ObsSpec.has_goal` says so and
+:attr:`ObsSpec.goal_max_distance_m` records its distance clip. The check of an
+env against a policy fails when one has the goal and the other not.
 """
 
 from __future__ import annotations
@@ -16,10 +21,12 @@ from typing import Any, NoReturn
 import numpy as np
 from gymnasium import spaces
 
+from ..env.goal import GOAL_DIM, GOAL_KEY, goal_space_bounds  # numpy only
 from .config import NetworkConfig
 
 OBS_KEYS = ("rgb", "depth")
-"""Observation keys a policy may read, in the env's (and the network's) order."""
+"""Image observation keys a policy may read, in the env's (and the network's) order; a goal-conditioned
+policy reads :data:`GOAL_KEY` too (see :attr:`ObsSpec.input_keys`)."""
 
 
 def _fail(msg: str) -> NoReturn:
@@ -51,6 +58,20 @@ class ObsSpec:
     """Spatial feature cells after the convolutional trunk (always known)."""
     max_range_m: float | None
     """Depth range of the camera the policy saw (None for an RGB-only policy)."""
+    has_goal: bool = False
+    """The policy also reads ``goal`` (B, 4): body-frame unit vector to the target + distance (the navigator)."""
+    goal_max_distance_m: float | None = None
+    """The distance clip of that goal, metres (the goal Box's ``high[3]``); None without a goal, or when
+    unknown (a foreign ONNX graph with a ``goal`` input), in which case it is not checked."""
+
+    def __post_init__(self) -> None:
+        if self.goal_max_distance_m is not None and not self.has_goal:
+            raise ValueError(f"ObsSpec: goal_max_distance_m={self.goal_max_distance_m} given without has_goal")
+
+    @property
+    def input_keys(self) -> tuple[str, ...]:
+        """Every observation key the policy reads: :attr:`keys`, then ``goal`` if :attr:`has_goal`."""
+        return self.keys + ((GOAL_KEY,) if self.has_goal else ())
 
     @property
     def obs_mode(self) -> str:
@@ -72,20 +93,44 @@ class ObsSpec:
             sp["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
         if "depth" in self.keys:
             sp["depth"] = spaces.Box(0.0, np.float32(self.max_range_m or 1.0), (h, w, 1), np.float32)
+        if self.has_goal:
+            low, high = goal_space_bounds(self.goal_max_distance_m or 1.0)
+            sp[GOAL_KEY] = spaces.Box(low, high, (GOAL_DIM,), np.float32)
         return spaces.Dict(sp)
 
     def describe(self) -> str:
-        """Human-readable summary, e.g. "depth 64x64 (range 10 m)"."""
+        """Human-readable summary, e.g. "depth 64x64 (range 10 m)", "depth 64x64 (range 10 m) + goal (<= 10 m)"."""
         size = f"{self.height_px}x{self.width_px}" if self.height_px else f"{self.cells} feature cells"
         rng = f" (range {self.max_range_m:g} m)" if self.max_range_m else ""
-        return f"{'+'.join(self.keys)} {size}{rng}"
+        goal = ""
+        if self.has_goal:
+            goal = f" + goal (<= {self.goal_max_distance_m:g} m)" if self.goal_max_distance_m else " + goal"
+        return f"{'+'.join(self.keys)} {size}{rng}{goal}"
 
 
 def describe_observation_space(observation_space: spaces.Dict) -> dict[str, Any]:
     """JSON-able description for ``run_config["observation_space"]`` (read back exactly by :func:`load_policy`)."""
     spec = spec_from_space(observation_space)
-    return {"keys": list(spec.keys), "height_px": spec.height_px, "width_px": spec.width_px,
-            "max_range_m": spec.max_range_m}
+    out: dict[str, Any] = {"keys": list(spec.keys), "height_px": spec.height_px, "width_px": spec.width_px,
+                           "max_range_m": spec.max_range_m}
+    if spec.has_goal:  # only then: a goal-blind run's description stays what older scannav wrote
+        out["goal_max_distance_m"] = spec.goal_max_distance_m
+    return out
+
+
+def goal_max_distance_of(observation_space: spaces.Dict) -> float | None:
+    """The distance clip (m) of the space's ``goal`` Box, None without one (ValueError for a malformed one)."""
+    box = observation_space.spaces.get(GOAL_KEY)
+    if box is None:
+        return None
+    if not isinstance(box, spaces.Box) or box.shape != (GOAL_DIM,):
+        raise ValueError(f"observation_space['goal'] must be a Box of shape ({GOAL_DIM},) (unit vector to the "
+                         f"target in the body frame + distance, m), got {box}")
+    d = float(box.high[GOAL_DIM - 1])
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"observation_space['goal'].high[3] must be the finite positive distance clip in metres, "
+                         f"got {d}")
+    return d
 
 
 def spec_from_space(observation_space: spaces.Dict, network: NetworkConfig | None = None) -> ObsSpec:
@@ -97,20 +142,25 @@ def spec_from_space(observation_space: spaces.Dict, network: NetworkConfig | Non
         raise ValueError(f"observation_space has neither 'rgb' nor 'depth' (keys {list(observation_space.spaces)})")
     h, w = observation_space.spaces[keys[0]].shape[:2]
     rng = float(np.max(observation_space.spaces["depth"].high)) if "depth" in keys else None
-    return ObsSpec(keys, int(h), int(w), trunk_cells(int(h), int(w), network), rng)
+    goal_m = goal_max_distance_of(observation_space)
+    return ObsSpec(keys, int(h), int(w), trunk_cells(int(h), int(w), network), rng,
+                   has_goal=goal_m is not None, goal_max_distance_m=goal_m)
 
 
 def check_compatible(spec: ObsSpec, observation_space: spaces.Dict, source: str,
                      network: NetworkConfig | None = None, allow_extra_keys: bool = False) -> None:
     """Raise :class:`~scannav.runs.CheckpointError` if ``observation_space`` is not what a policy of ``spec``
-    (from ``source``, its trunk ``network``) was trained on: keys, resolution (or feature cells) and depth range.
+    (from ``source``, its trunk ``network``) was trained on: keys, resolution (or feature cells), depth
+    range, and the goal (present in both or in neither; the same distance clip where both are known).
 
-    ``allow_extra_keys``: the env may give more keys than the policy reads (e.g. an RGB-D env
-    recording a video for a depth-only policy, which is fed only its depth).
+    ``allow_extra_keys``: the env may give more image keys than the policy reads (e.g. an RGB-D env
+    recording a video for a depth-only policy, which is fed only its depth). It never excuses a goal
+    that one of them has and the other not.
     """
     if allow_extra_keys and isinstance(observation_space, spaces.Dict) and \
             all(k in observation_space.spaces for k in spec.keys):
-        observation_space = spaces.Dict({k: observation_space.spaces[k] for k in spec.keys})
+        keep = spec.keys + ((GOAL_KEY,) if GOAL_KEY in observation_space.spaces else ())
+        observation_space = spaces.Dict({k: observation_space.spaces[k] for k in keep})
     env = spec_from_space(observation_space, network)
     if env.keys != spec.keys:
         _fail(f"policy {source} was trained on {spec.describe()} observations, but the env gives "
@@ -126,3 +176,28 @@ def check_compatible(spec: ObsSpec, observation_space: spaces.Dict, source: str,
             not math.isclose(spec.max_range_m, env.max_range_m, rel_tol=1e-4):
         _fail(f"policy {source} was trained with a depth range of {spec.max_range_m:g} m, "
               f"but the env's camera range is {env.max_range_m:g} m")
+    if spec.has_goal and not env.has_goal:
+        _fail(f"policy {source} is goal-conditioned (it reads the observation key 'goal', the body-frame unit "
+              f"vector to the target + distance), but the env gives no 'goal'; build the env with "
+              f"EnvConfig(goal_obs=True)")
+    if env.has_goal and not spec.has_goal:
+        _fail(f"policy {source} takes no goal, but the env gives the observation key 'goal' "
+              f"(EnvConfig.goal_obs is on); fly this policy with goal_obs off")
+    if spec.goal_max_distance_m is not None and env.goal_max_distance_m is not None and \
+            not math.isclose(spec.goal_max_distance_m, env.goal_max_distance_m, rel_tol=1e-4):
+        _fail(f"policy {source} was trained with a goal distance clip of {spec.goal_max_distance_m:g} m, "
+              f"but the env's is {env.goal_max_distance_m:g} m (GoalConfig.max_distance_m)")
+
+
+def check_goal_obs(obs, name: str, batched: bool, batch: int | None = None) -> None:
+    """ValueError unless ``obs["goal"]`` is a (4,) vector (``batched``: (``batch``, 4)), as a goal-conditioned
+    policy needs; shared by the torch (:mod:`~scannav.agent.inference`) and ONNX policies (same messages)."""
+    if GOAL_KEY not in obs or obs[GOAL_KEY] is None:
+        raise ValueError(f"observation lacks key 'goal' that the goal-conditioned policy {name} needs "
+                         f"(has {sorted(obs)}); build the env with EnvConfig(goal_obs=True)")
+    shape = tuple(np.shape(obs[GOAL_KEY]))
+    want = (batch, GOAL_DIM) if batched else (GOAL_DIM,)
+    if shape != want:
+        b = f"({batch}, {GOAL_DIM})" if batched else f"({GOAL_DIM},)"
+        raise ValueError(f"observation['goal'] has shape {shape}, policy {name} expects {b}: the unit vector "
+                         f"to the target in the body frame and the distance in metres")

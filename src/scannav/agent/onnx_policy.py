@@ -7,8 +7,15 @@ load ``.onnx`` files with :func:`load_onnx_policy`. What a graph must look like
 
 * inputs, named as the observation keys, batch first: ``rgb`` (B, H, W, 3)
   uint8 and/or ``depth`` (B, H, W, 1) float32 in metres, raw as the env emits
-  them (the normalisation lives inside the graph); no other inputs. An ``rgb``
-  input typed float receives the raw 0..255 values as float32;
+  them (the normalisation lives inside the graph). An ``rgb`` input typed
+  float receives the raw 0..255 values as float32;
+* optionally ``goal`` (B, 4) float32, for a goal-conditioned policy (the
+  navigator, issue 17): the env's observation key ``goal``
+  (:mod:`scannav.env.goal`), the unit vector (x, y, z) from the drone to its
+  current target in the body frame (FLU) and the distance to it in metres,
+  clipped to the distance clip the policy was trained with (its normalisation
+  lives inside the graph too). A graph with this input must be fed it (the
+  ROS node, eval and play do); one without it is goal-blind. No other inputs;
 * an output named ``action`` (B, 3), the deterministic action, and/or
   ``action_mean`` (B, 3), the Gaussian mean; ``action`` is used when present.
   Actions are clipped to [-1, 1] (gas, rotation, elevation; paper §3).
@@ -17,9 +24,11 @@ A scannav export (:mod:`scannav.agent.export`) also carries ``metadata_props``
 (keys :data:`META_PREFIX` + name, JSON values). When present they are checked
 strictly (format version; the graph's inputs and outputs must match them) and
 give the depth range, the learned log-std (stochastic actions), the action
-bounds, the run's name and configs. A foreign graph has none: its observation
-keys and image size come from its input shapes (None when dynamic), its depth
-range is unknown (so not checked) and it acts deterministically only.
+bounds, the goal input's distance clip (``goal_max_distance_m``), the run's
+name and configs. A foreign graph has none: its observation keys, its goal
+input and image size come from its inputs (None when dynamic), its depth range
+and goal distance clip are unknown (so not checked) and it acts
+deterministically only.
 
 Latency (batch 1 is latency bound; ``benchmarks/inference_latency.py``): one
 intra-op thread, no inter-op pool and no spinning, so inference does not take
@@ -45,12 +54,14 @@ from typing import Any, Callable, Mapping, NoReturn
 import numpy as np
 
 from .config import TrainConfig
-from .obs_spec import OBS_KEYS, ObsSpec, check_compatible, trunk_cells
+from .obs_spec import GOAL_DIM, GOAL_KEY, OBS_KEYS, ObsSpec, check_compatible, check_goal_obs, trunk_cells
 
 ACTION_DIM = 3
 """(gas, rotation, elevation)."""
-INPUT_DTYPES = {"rgb": np.uint8, "depth": np.float32}
+INPUT_DTYPES = {"rgb": np.uint8, "depth": np.float32, GOAL_KEY: np.float32}
 """Input dtypes of a scannav export (a foreign graph may take ``rgb`` as float32)."""
+INPUT_NAMES = OBS_KEYS + (GOAL_KEY,)
+"""Every input a graph may have: the image keys, and ``goal`` for a goal-conditioned policy."""
 OUTPUT_NAMES = ("action_mean", "action")
 """Outputs of a scannav export, in order; a foreign graph needs one of them."""
 META_PREFIX = "scannav."
@@ -134,11 +145,17 @@ class OnnxPolicy:
         self.metadata: dict[str, Any] = meta or {}
         """The scannav metadata, keys without the prefix (empty for a foreign graph)."""
         inputs = {i.name: i for i in self.session.get_inputs()}
-        if not inputs or set(inputs) - set(OBS_KEYS):
-            _fail(f"{where}: ONNX inputs must be named from {OBS_KEYS}, got {sorted(inputs)}")
         keys = tuple(k for k in OBS_KEYS if k in inputs)
+        if not keys or set(inputs) - set(INPUT_NAMES):
+            _fail(f"{where}: ONNX inputs must be named from {OBS_KEYS}, got {sorted(inputs)} (plus, optionally, "
+                  f"'goal' (B, {GOAL_DIM}) for a goal-conditioned policy)")
         self._feed_dtypes = {k: self._input_dtype(inputs[k], where) for k in keys}
         hw = self._input_hw(inputs, keys, where)
+        self.has_goal: bool = GOAL_KEY in inputs
+        """The graph takes the ``goal`` input (B, 4): a goal-conditioned policy."""
+        if self.has_goal:
+            self._check_goal_input(inputs[GOAL_KEY], where)
+            self._feed_dtypes[GOAL_KEY] = np.float32
         outputs = [o.name for o in self.session.get_outputs()]
         self._mean_output = "action_mean" if "action_mean" in outputs else None
         self._action_output = "action" if "action" in outputs else self._mean_output
@@ -157,6 +174,8 @@ class OnnxPolicy:
         self.action_high = np.full(ACTION_DIM, 1.0, np.float32)
         self.max_range_m: float | None = None
         """Depth range the policy was trained with, m (None: unknown or RGB only)."""
+        self.goal_max_distance_m: float | None = None
+        """Distance clip of the goal the policy was trained with, m (None: no goal, or a foreign graph's: unknown)."""
         self.run_config: dict[str, Any] = {}
         self.counters: dict[str, int] = {}
         self.source_checkpoint: str | None = None
@@ -168,6 +187,8 @@ class OnnxPolicy:
         # Per-call work, precomputed: (key, expected unbatched shape or None, dtype the graph takes).
         self._inputs = tuple((k, None if self.image_hw is None else (*self.image_hw, _CHANNELS[k]),
                               np.dtype(self._feed_dtypes[k])) for k in self.obs_keys)
+        if self.has_goal:
+            self._inputs += ((GOAL_KEY, (GOAL_DIM,), np.dtype(np.float32)),)
         self._run_outputs = [self._action_output]
         if self._action_output == "action":
             self._clip_lo, self._clip_hi = -1.0, 1.0
@@ -192,6 +213,19 @@ class OnnxPolicy:
             want = "uint8 or float" if info.name == "rgb" else "float"
             _fail(f"{where}: input {info.name!r} is {info.type}, expected {want}")
         return dtype
+
+    @staticmethod
+    def _check_goal_input(info, where: str) -> None:
+        """A ``goal`` input must be float (B, 4) (the batch and, in a foreign graph, the 4 may be symbolic)."""
+        shape = list(info.shape)
+        if info.type != "tensor(float)" or len(shape) != 2 or (isinstance(shape[1], int) and shape[1] != GOAL_DIM):
+            _fail(f"{where}: input 'goal' is {info.type} {shape}, expected tensor(float) (B, {GOAL_DIM}): the unit "
+                  f"vector to the target in the body frame and the distance in metres")
+
+    @property
+    def input_keys(self) -> tuple[str, ...]:
+        """Every input the graph is fed: :attr:`obs_keys`, then ``goal`` if :attr:`has_goal`."""
+        return self.obs_keys + ((GOAL_KEY,) if self.has_goal else ())
 
     @staticmethod
     def _input_hw(inputs, keys: tuple[str, ...], where: str) -> tuple[int, int] | None:
@@ -219,6 +253,8 @@ class OnnxPolicy:
             self.action_low = np.asarray(meta["action_low"], dtype=np.float32)
             self.action_high = np.asarray(meta["action_high"], dtype=np.float32)
             self._cells = int(meta["feature_cells"]) if "feature_cells" in meta else None
+            goal_m = meta.get("goal_max_distance_m")  # absent in exports older than the goal: goal-blind
+            self.goal_max_distance_m = None if goal_m is None else float(goal_m)
         except (KeyError, TypeError, ValueError) as e:
             _fail(f"{where}: metadata incomplete or malformed ({e!r})")
         if self.log_std.shape != (ACTION_DIM,):
@@ -237,6 +273,9 @@ class OnnxPolicy:
         """A scannav export's graph must be exactly what its metadata says."""
         if keys != self.obs_keys:
             _fail(f"{where}: graph inputs {sorted(inputs)} do not match the metadata obs_keys {list(self.obs_keys)}")
+        if self.has_goal != (self.goal_max_distance_m is not None):
+            _fail(f"{where}: the graph {'has' if self.has_goal else 'has no'} 'goal' input but the metadata "
+                  f"goal_max_distance_m is {self.goal_max_distance_m!r}")
         for k in keys:
             if self._feed_dtypes[k] is not INPUT_DTYPES[k] or (self.image_hw is not None and hw != self.image_hw):
                 h, w = self.image_hw or (None, None)
@@ -256,7 +295,8 @@ class OnnxPolicy:
         if self._spec is None:
             h, w = self.image_hw or (None, None)
             cells = self._cells if self._cells is not None else (trunk_cells(h, w) if h is not None else 0)
-            self._spec = ObsSpec(self.obs_keys, h, w, cells, self.max_range_m)
+            self._spec = ObsSpec(self.obs_keys, h, w, cells, self.max_range_m, has_goal=self.has_goal,
+                                 goal_max_distance_m=self.goal_max_distance_m)
         return self._spec
 
     def check_compatible(self, observation_space, allow_extra_keys: bool = False) -> None:
@@ -268,16 +308,24 @@ class OnnxPolicy:
         dynamic image size records no size (nor range), so only its keys are checked.
         """
         if self.image_hw is None and not self.metadata:
-            have = tuple(k for k in OBS_KEYS if k in getattr(observation_space, "spaces", {}))
+            env_keys = getattr(observation_space, "spaces", {})
+            have = tuple(k for k in OBS_KEYS if k in env_keys)
             if not (set(self.obs_keys) <= set(have) if allow_extra_keys else have == self.obs_keys):
                 _fail(f"policy {self.source} reads {list(self.obs_keys)}, but the env gives {list(have)}")
+            if self.has_goal != (GOAL_KEY in env_keys):
+                _fail(f"policy {self.source} {'reads' if self.has_goal else 'takes no'} 'goal', but the env "
+                      f"{'gives none (EnvConfig.goal_obs is off)' if self.has_goal else 'gives one (goal_obs on)'}")
             return
         check_compatible(self.spec, observation_space, self.source,
                          self.train_config.network if self.train_config else None, allow_extra_keys)
 
     # ----- acting ----------------------------------------------------------------------------------
-    def _shape_error(self, k: str, obs: Mapping[str, np.ndarray], batched: bool) -> NoReturn:
+    def _shape_error(self, k: str, obs: Mapping[str, np.ndarray], batched: bool,
+                     batch: int | None = None) -> NoReturn:
         """LoadedPolicy._check_obs's messages."""
+        if k == GOAL_KEY:
+            check_goal_obs(obs, self.name, batched, batch)
+            raise ValueError(f"observation['goal'] is not float32-convertible for policy {self.name}")
         if k not in obs or obs[k] is None:
             raise ValueError(f"observation lacks key {k!r} that policy {self.name} needs (has {sorted(obs)})")
         h, w = self.image_hw or (None, None)
@@ -301,7 +349,9 @@ class OnnxPolicy:
         input: one shape/dtype test per key, batch-1 views, one ``session.run``.
         """
         if not deterministic:
-            return self.act_batch({k: np.asarray(obs[k])[None] for k, _, _ in self._inputs}, False, rng)[0]
+            # A missing key goes on as None, so that act_batch names it (no KeyError).
+            return self.act_batch({k: None if obs.get(k) is None else np.asarray(obs[k])[None]
+                                   for k, _, _ in self._inputs}, False, rng)[0]
         feed = {}
         for k, shape, dtype in self._inputs:
             x = obs.get(k)
@@ -332,9 +382,12 @@ class OnnxPolicy:
         feed = {}
         for k, shape, dtype in self._inputs:
             if k not in obs or obs[k] is None:
-                self._shape_error(k, obs, batched=True)
+                self._shape_error(k, obs, batched=True, batch=feed[self.obs_keys[0]].shape[0] if feed else None)
             x = np.asarray(obs[k])
-            if x.ndim != 4 or x.shape[3] != _CHANNELS[k] or (shape is not None and x.shape[1:] != shape):
+            if k == GOAL_KEY:  # after the images, so their batch is known
+                if x.shape != (feed[self.obs_keys[0]].shape[0], GOAL_DIM):
+                    self._shape_error(k, obs, batched=True, batch=feed[self.obs_keys[0]].shape[0])
+            elif x.ndim != 4 or x.shape[3] != _CHANNELS[k] or (shape is not None and x.shape[1:] != shape):
                 self._shape_error(k, obs, batched=True)
             feed[k] = self._feed(k, x, dtype)
         b = feed[self.obs_keys[0]].shape[0]

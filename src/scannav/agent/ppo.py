@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from .config import PPOConfig
-from .networks import ActorCritic, gaussian_entropy, gaussian_kl, gaussian_log_prob
+from .networks import ActorCritic, Normalised, gaussian_entropy, gaussian_kl, gaussian_log_prob
 
 
 def clipped_surrogate(ratio: torch.Tensor, advantages: torch.Tensor, clip_eps: float) -> torch.Tensor:
@@ -49,7 +49,7 @@ class PPOBatch:
     """Flattened rollout data (B = number of valid steps)."""
 
     obs: dict[str, torch.Tensor]
-    """Observations, (B, H, W, C) per key, env dtype."""
+    """Observations, (B, H, W, C) per image key and (B, 4) for ``goal``, env dtype."""
     actions: torch.Tensor
     """Raw (unclipped) sampled actions, (B, A)."""
     logprobs: torch.Tensor
@@ -93,8 +93,12 @@ class UpdateStats:
     """Learning rate used."""
 
 
-def _index_obs(obs: dict[str, torch.Tensor] | torch.Tensor, idx: torch.Tensor):
-    return obs[idx] if isinstance(obs, torch.Tensor) else {k: v[idx] for k, v in obs.items()}
+def _index_obs(obs: dict[str, torch.Tensor] | Normalised, idx: torch.Tensor):
+    if isinstance(obs, torch.Tensor):
+        return obs[idx]
+    if isinstance(obs, tuple):  # (image, goal) of a goal-conditioned network, normalised once
+        return tuple(v[idx] for v in obs)
+    return {k: v[idx] for k, v in obs.items()}
 
 
 def _normalised_once(model: ActorCritic, batch: PPOBatch) -> PPOBatch:
@@ -104,15 +108,21 @@ def _normalised_once(model: ActorCritic, batch: PPOBatch) -> PPOBatch:
     serves every epoch, both networks and the KL pass (~20% of the update's CPU).
     """
     pp, pv = model.policy.pre, model.value.pre
-    if pp.keys != pv.keys or not (torch.equal(pp.rgb_scale, pv.rgb_scale) and torch.equal(pp.depth_scale, pv.depth_scale)):
+    if pp.input_keys != pv.input_keys or not (torch.equal(pp.rgb_scale, pv.rgb_scale)
+                                              and torch.equal(pp.depth_scale, pv.depth_scale)):
+        return batch
+    if pp.goal_dim and not torch.equal(pp.goal_scale, pv.goal_scale):
         return batch
     with torch.no_grad():
-        x = pp(batch.obs).contiguous(memory_format=torch.channels_last)
+        out = pp(batch.obs)
+        x, goal = out if isinstance(out, tuple) else (out, None)
+        x = x.contiguous(memory_format=torch.channels_last)
         if model.policy.trunk.autocast_bf16 and model.value.trunk.autocast_bf16:
             # Autocast would round this input to bfloat16 in each forward of each network; rounding it
             # once gives the same bits and saves those casts (~12% of a bf16 minibatch's CPU).
             x = x.to(torch.bfloat16)
-    return dataclasses.replace(batch, obs=x)
+    # The goal (B, 4) stays float32: it is cast where the trunk concatenates it.
+    return dataclasses.replace(batch, obs=x if goal is None else (x, goal))
 
 
 def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: float,

@@ -10,6 +10,17 @@ Backends: ``--backend local`` (default) steps one vector env in this process;
 ``--backend ray`` runs ``--workers`` N rollout actors of ``--envs-per-worker`` K
 envs each on a Ray cluster (``--address``) and the learner here, on
 ``--device``. See docs/scale.md.
+
+Goal-conditioned SCAN (the navigator, issue 17): ``--goal-obs`` adds the
+observation key ``goal`` (body-frame unit vector to the next waypoint plus its
+distance, :mod:`scannav.env.goal`) and the networks take it before their
+256-unit layer; ``--waypoint-spacing``, ``--goal-reach-radius``,
+``--goal-noise`` and ``--goal-distance-noise`` set the
+:class:`~scannav.env.goal.GoalConfig` (they need ``--goal-obs``), and with
+``--course procgen`` ``--goal-anywhere-prob`` is the share of generated courses
+with start and goal anywhere on the route and no H sign. The env
+config, goal included, is saved in config.json and in every checkpoint, so
+``--resume``, ``scannav eval``/``play``/``watch`` and ``scannav export`` find it.
 """
 
 from __future__ import annotations
@@ -54,6 +65,20 @@ def register(sub) -> None:
     t.add_argument("--bf16", choices=("auto", "on", "off"), default="off",
                    help="bfloat16 autocast of the conv trunks while training (default: off; auto = where the CPU has native bf16)")
     t.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: from the route length)")
+    n = t.add_argument_group("goal-conditioned SCAN (the navigator, beyond the paper)")
+    n.add_argument("--goal-obs", action="store_true",
+                   help="add the observation key 'goal': the body-frame unit vector to the next waypoint and its "
+                        "distance (clipped to the camera range); the networks take it before their 256-unit layer")
+    n.add_argument("--waypoint-spacing", type=float, default=None, metavar="M",
+                   help="the waypoints are the course route resampled every M metres (default: 5)")
+    n.add_argument("--goal-reach-radius", type=float, default=None, metavar="M",
+                   help="the target advances to the next waypoint within M metres (default: 1)")
+    n.add_argument("--goal-noise", type=float, default=None, metavar="STD",
+                   help="std of Gaussian noise on each unit-vector entry (renormalised), and, unless "
+                        "--goal-distance-noise is given, STD x the distance clip (10 m) in metres on the distance "
+                        "(Aerial Gym's relative noise; default: 0, exact)")
+    n.add_argument("--goal-distance-noise", type=float, default=None, metavar="M",
+                   help="std of Gaussian noise on the distance in metres (default: --goal-noise x the distance clip)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (log lines instead)")
     t.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None,
                    help="learner device (default: auto = cuda where torch sees a GPU, else cpu; with --resume: the "
@@ -87,6 +112,9 @@ def register(sub) -> None:
     g.add_argument("--noise-dr", action="store_true", help="camera noise with parameters drawn per episode "
                    "(domain randomisation, paper §6.2)")
     g.add_argument("--course-seed", type=int, default=None, help="course stream seed, 0..9 (default: --seed)")
+    g.add_argument("--goal-anywhere-prob", type=float, default=None, metavar="P",
+                   help="share of generated courses cut to a random route section: start and goal anywhere, no H "
+                        "sign, so that reaching a point is what is learned (needs --goal-obs; default: 0)")
     t.set_defaults(func=cmd_train)
 
 
@@ -109,10 +137,55 @@ def build_procgen_config(args):
     from ..env.procgen_env import ProcgenEnvConfig
 
     mix = tuple(c for c in args.mix.split(",") if c)
+    # Passed only when given, so that a procgen run without it is configured exactly as before the option existed.
+    anywhere = {} if args.goal_anywhere_prob is None else {"goal_anywhere_prob": args.goal_anywhere_prob}
     return ProcgenEnvConfig(seed=args.seed if args.course_seed is None else args.course_seed,
                             difficulty=args.difficulty, pool_size=args.pool, refresh_every_episodes=args.refresh_every,
                             mix_courses=mix, mix_prob=args.mix_prob, curriculum=args.curriculum,
-                            noise_randomisation=args.noise_dr)
+                            noise_randomisation=args.noise_dr, **anywhere)
+
+
+GOAL_FLAGS = ("waypoint_spacing", "goal_reach_radius", "goal_noise", "goal_distance_noise")
+"""The options that configure the goal observation (need ``--goal-obs``)."""
+
+
+def build_env_config(args):
+    """EnvConfig from the CLI arguments, the goal observation included (ValueError naming the bad option)."""
+    import dataclasses
+
+    from ..env.config import EnvConfig
+    from ..env.goal import GoalConfig
+    from ..env.starts import StartConfig
+
+    given = [f"--{f.replace('_', '-')}" for f in GOAL_FLAGS if getattr(args, f, None) is not None]
+    if given and not args.goal_obs:
+        raise ValueError(f"{', '.join(given)} configure the goal observation: add --goal-obs")
+    if getattr(args, "goal_anywhere_prob", None) is not None:
+        if args.course != "procgen":
+            raise ValueError("--goal-anywhere-prob needs --course procgen (it cuts generated courses)")
+        if not args.goal_obs and args.goal_anywhere_prob > 0:
+            raise ValueError("--goal-anywhere-prob: a course with its goal anywhere and no H sign needs --goal-obs "
+                             "(the policy must be told where the goal is)")
+    cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start))
+    if not args.goal_obs:
+        return cfg
+    goal = GoalConfig()
+    kw = {}
+    if args.waypoint_spacing is not None:
+        kw["waypoint_spacing_m"] = args.waypoint_spacing
+    if args.goal_reach_radius is not None:
+        kw["reach_radius_m"] = args.goal_reach_radius
+    if args.goal_noise is not None:
+        kw["direction_noise_std"] = args.goal_noise
+        if args.goal_distance_noise is None:  # relative: STD of the normalised distance, in metres
+            kw["distance_noise_std_m"] = args.goal_noise * goal.distance_limit_m(cfg.world.camera.max_range_m)
+    if args.goal_distance_noise is not None:
+        kw["distance_noise_std_m"] = args.goal_distance_noise
+    try:
+        goal = dataclasses.replace(goal, **kw)
+    except ValueError as e:
+        raise ValueError(f"goal options: {e}") from e
+    return dataclasses.replace(cfg, goal_obs=True, goal=goal)
 
 
 def ray_options(args) -> dict:
@@ -132,8 +205,6 @@ def build_ray_config(args):
 
 
 def cmd_train(args) -> int:
-    from ..env.config import EnvConfig
-    from ..env.starts import StartConfig
     from ..reproduce.train import check_new_run, new_trainer, resume_trainer, train_loop
 
     name = args.name or f"{Path(args.course).stem}-{args.obs}-s{args.seed}"
@@ -141,11 +212,13 @@ def cmd_train(args) -> int:
     if args.backend != "ray" and any(v is not None for v in ray_options(args).values()) and not args.resume:
         raise ValueError("--workers, --envs-per-worker, --address, --worker-cpus and --worker-threads need --backend ray")
     if args.resume:
+        if args.goal_obs or any(getattr(args, f) is not None for f in GOAL_FLAGS + ("goal_anywhere_prob",)):
+            raise ValueError("--goal-obs and the goal options belong to a fresh run; --resume keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
         check_new_run(run_dir)
-        env_cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start))
+        env_cfg = build_env_config(args)
         trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args),
                               build_procgen_config(args) if args.course == "procgen" else None,
                               ray_cfg=build_ray_config(args) if args.backend == "ray" else None)

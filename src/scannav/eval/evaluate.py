@@ -294,7 +294,8 @@ def write_comparison_figures(course: Course, untrained: EpisodeRecord, trained: 
 
 def policy_env_config(policy, obs_mode: str | None = None, max_steps: int | None = None):
     """The env ``policy`` (a :class:`~scannav.agent.inference.LoadedPolicy`) was trained in, as far as
-    its run config says (rewards, detector, camera, limits), but started from the course start D.
+    its run config says (rewards, detector, camera, limits, the goal observation of a goal-conditioned
+    policy), but started from the course start D.
 
     ``obs_mode`` overrides the policy's observation mode (None keeps it); ``max_steps`` the step limit.
     Raises ValueError when the run config's env section does not parse."""
@@ -310,6 +311,12 @@ def policy_env_config(policy, obs_mode: str | None = None, max_steps: int | None
         cam = dataclasses.replace(cfg.world.camera, height_px=spec.height_px, width_px=spec.width_px,
                                   **({"max_range_m": spec.max_range_m} if spec.max_range_m else {}))
         cfg = dataclasses.replace(cfg, world=dataclasses.replace(cfg.world, camera=cam))
+    if spec.has_goal and not cfg.goal_obs:
+        # A goal-conditioned policy whose run config does not say so (a weights-only checkpoint, a foreign
+        # ONNX graph): switch the goal on, with its distance clip where it is known.
+        goal = cfg.goal if spec.goal_max_distance_m is None else \
+            dataclasses.replace(cfg.goal, max_distance_m=spec.goal_max_distance_m)
+        cfg = dataclasses.replace(cfg, goal_obs=True, goal=goal)
     if max_steps is not None:
         cfg = dataclasses.replace(cfg, max_steps=max_steps)
     return eval_env_config(cfg, obs_mode or spec.obs_mode)
