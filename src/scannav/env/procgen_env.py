@@ -25,6 +25,12 @@ is :class:`~scannav.env.vector_env.ScanNavVectorEnv` over a
 when that sub-env's next episode flies another course. The CSS table (§3.1.2)
 is one table shared by all courses: its subsets are fractions of each route.
 
+With ``EnvConfig.goal_obs`` (the goal-conditioned navigator) every sub-env gets
+the ``goal`` observation of :class:`~scannav.env.scan_env.ScanNavEnv`, following
+the default waypoints of the course it flies now; ``goal_anywhere_prob`` of
+:class:`ProcgenEnvConfig` mixes in courses with start and goal anywhere along
+the route and no H sign (``ProcgenConfig.goal_anywhere``).
+
 Course seeds: the k-th generated course of stream ``seed`` uses generator seed
 ``seed * 100_000 + k`` (``k < 100_000``), so training streams with ``seed < 10``
 never reach the test seeds from ``TEST_SEED_BASE`` (10**6) up.
