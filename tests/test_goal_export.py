@@ -247,6 +247,9 @@ def test_cli_train_goal_obs_export_and_eval(tmp_path, capsys):
     assert any((tmp_path / "pl").glob("*.gif"))
     assert cli_main(["watch", str(run), "--once", "--episodes", "1"]) == 0
     assert runs.read_run_config(run)["env"]["goal_obs"] is True and (run / "evals.csv").is_file()
+    # --resume rebuilds the goal env from config.json (configio restores the nested GoalConfig).
+    assert cli_main(["train", "--resume", "--total-steps", "96", "--name", "nav", "--runs-dir", rd, "--no-progress"]) == 0
+    assert runs.load_checkpoint(runs.latest_checkpoint(run))["counters"]["global_step"] == 96
     # The goal options need --goal-obs, and a resumed run keeps its own.
     capsys.readouterr()
     assert cli_main(["train", "--course", "tiny", "--waypoint-spacing", "3", "--name", "x", "--runs-dir", rd]) == 2
