@@ -43,6 +43,9 @@ def register(sub) -> None:
     t.add_argument("--name", default=None, help="run name (default: <course>-<obs>-s<seed>)")
     t.add_argument("--runs-dir", default="runs", help="folder holding run folders (default: runs)")
     t.add_argument("--resume", action="store_true", help="continue the run <runs-dir>/<name> from its newest checkpoint")
+    t.add_argument("--init-from", default=None, metavar="CHECKPOINT",
+                   help="a fresh run starts from this checkpoint's networks (e.g. the generalist's for a navigator; "
+                        "goal inputs added; optimiser and counters start fresh)")
     t.add_argument("--start", default="CSS", choices=["D", "RSP", "CSS"],
                    help="start states: D (course start), RSP, CSS (RSP alternating with the worst subset; default)")
     t.add_argument("--rollout", default="horizon", choices=["horizon", "episode"],
@@ -214,6 +217,8 @@ def cmd_train(args) -> int:
     if args.resume:
         if args.goal_obs or any(getattr(args, f) is not None for f in GOAL_FLAGS + ("goal_anywhere_prob",)):
             raise ValueError("--goal-obs and the goal options belong to a fresh run; --resume keeps the run's own")
+        if args.init_from is not None:
+            raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
@@ -221,5 +226,6 @@ def cmd_train(args) -> int:
         env_cfg = build_env_config(args)
         trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args),
                               build_procgen_config(args) if args.course == "procgen" else None,
-                              ray_cfg=build_ray_config(args) if args.backend == "ray" else None)
+                              ray_cfg=build_ray_config(args) if args.backend == "ray" else None,
+                              init_from=args.init_from)
     return train_loop(trainer, run_dir, no_progress=args.no_progress)

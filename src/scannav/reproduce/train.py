@@ -61,10 +61,25 @@ def _backend_entry(ray_cfg) -> dict:
             "worker_cpus": ray_cfg.worker_cpus, "worker_threads": ray_cfg.worker_threads}
 
 
-def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg, procgen=None, ray_cfg=None):
+def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg, procgen=None, ray_cfg=None,
+                init_from: str | Path | None = None):
     """A :class:`~scannav.agent.trainer.Trainer` for a fresh run in ``run_dir`` (see :func:`check_new_run`).
 
-    ``ray_cfg`` (a :class:`~scannav.agent.config.RayConfig`): the Ray backend, whose N*K envs replace ``num_envs``."""
+    ``ray_cfg`` (a :class:`~scannav.agent.config.RayConfig`): the Ray backend, whose N*K envs replace ``num_envs``.
+    ``init_from``: a checkpoint whose networks initialise this run's (:mod:`scannav.agent.warm_start`)."""
+    trainer = _new_trainer(run_dir, course, num_envs, env_cfg, train_cfg, procgen, ray_cfg, init_from)
+    if init_from is not None:
+        from ..agent.warm_start import warm_start
+
+        try:
+            warm_start(trainer, init_from)
+        except BaseException:
+            trainer.close()
+            raise
+    return trainer
+
+
+def _new_trainer(run_dir, course, num_envs, env_cfg, train_cfg, procgen, ray_cfg, init_from):
     from ..agent.trainer import Trainer
 
     check_new_run(run_dir)
@@ -77,6 +92,8 @@ def new_trainer(run_dir: Path, course: str, num_envs: int, env_cfg, train_cfg, p
     run_config = {"course": course, "num_envs": num_envs, "env": config_to_dict(env_cfg)}
     if course == PROCGEN:
         run_config["procgen"] = config_to_dict(procgen)
+    if init_from is not None:
+        run_config["init_from"] = str(init_from)  # provenance only: resume loads the run's own checkpoints
     if ray_cfg is None:
         venv, save_fn, load_fn = make_envs(course, env_cfg, num_envs, procgen)
         return Trainer(venv, train_cfg, run_dir, run_config=run_config,

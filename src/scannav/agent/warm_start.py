@@ -1,0 +1,80 @@
+"""Warm start: a fresh run's networks initialised from another run's checkpoint (``--init-from``).
+
+Beyond the paper, which trains every policy from scratch (§3). The navigator
+(issue 17) sees what the generalist sees plus a goal vector, so the generalist's
+conv trunks, which already tell free space from obstacles, are a better start
+than random weights. Only the weights travel: the optimiser, the step counters,
+the RNGs and the env state start fresh, so the new run is a new run.
+
+Rules, per tensor of the new model:
+
+* the same name and shape in the source: copied;
+* the ``fc`` layer of a trunk that gained goal inputs (new shape ``(H, F + 4)``,
+  source ``(H, F)``): the image columns ``[:, :F]`` are copied and the goal
+  columns keep their fresh initialisation, so the goal starts as a small
+  perturbation of the source policy rather than being ignored;
+* only in the new model (the goal's ``goal_scale`` buffer): kept as initialised;
+* anything else (a different trunk, other image keys): ``ValueError`` naming
+  the tensor, before anything is changed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .. import runs
+
+
+def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Tensor], where: str = "source"
+                     ) -> tuple[dict[str, torch.Tensor], dict[str, list[str]]]:
+    """The target state with the source's weights copied in by the rules above.
+
+    Returns ``(new_state, report)`` with report keys ``copied``, ``widened``
+    (fc layers whose image columns were copied) and ``kept`` (target-only).
+    """
+    out, report = {}, {"copied": [], "widened": [], "kept": []}
+    for name, t in target.items():
+        s = source.get(name)
+        if s is None:
+            if not name.endswith("goal_scale"):
+                raise ValueError(f"--init-from {where}: it has no tensor {name!r} (shape {tuple(t.shape)}); "
+                                 f"its networks differ from this run's")
+            out[name] = t.clone()
+            report["kept"].append(name)
+        elif s.shape == t.shape:
+            out[name] = s.detach().to(t.dtype).clone()
+            report["copied"].append(name)
+        elif (name.endswith("fc.weight") and s.dim() == 2 and t.dim() == 2 and s.shape[0] == t.shape[0]
+              and s.shape[1] < t.shape[1]):
+            w = t.clone()
+            w[:, :s.shape[1]] = s.to(t.dtype)
+            out[name] = w
+            report["widened"].append(name)
+        else:
+            raise ValueError(f"--init-from {where}: tensor {name!r} has shape {tuple(s.shape)} there and "
+                             f"{tuple(t.shape)} here; its networks differ from this run's")
+    unused = sorted(set(source) - set(target))
+    if unused:
+        raise ValueError(f"--init-from {where}: tensors {unused[:4]} have no place in this run's networks")
+    return out, report
+
+
+def warm_start(trainer: Any, checkpoint: str | Path) -> dict[str, Any]:
+    """Load ``checkpoint``'s networks into a fresh ``trainer``'s model (and its learner copy).
+
+    Returns a provenance record for the run config: the source path, its step and the report.
+    """
+    path = Path(checkpoint)
+    data = runs.load_checkpoint(path)
+    if "model" not in data:
+        raise ValueError(f"--init-from {path}: not a scannav checkpoint (no 'model')")
+    state, report = warm_start_state(trainer.model.state_dict(), data["model"], str(path))
+    trainer.model.load_state_dict(state)
+    if trainer.learner is not trainer.model:
+        trainer.learner.load_state_dict(state)
+    step = int(data.get("counters", {}).get("global_step", 0))
+    return {"path": str(path), "global_step": step,
+            "copied": len(report["copied"]), "widened": report["widened"], "kept": report["kept"]}
