@@ -1,7 +1,9 @@
-"""The Generalisation section (issue 14): test-course seeds, noise profiles, the rows flown, the markdown.
+"""The Generalisation section (issues 14 and 17): test-course seeds, noise profiles, the rows flown, the
+waypoint rows of goal-conditioned policies, the markdown.
 
 Flown once per module with a tiny random-init depth policy and 2 episodes per row (20 episodes, a few
-seconds); the section is rendered from those flights with and without a shipped general policy.
+seconds), and with a tiny random-init goal-conditioned one (its own waypoint spacing 3 m; 24 episodes); the
+section is rendered from those flights with and without a shipped general policy and navigator.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from scannav.agent.obs_spec import describe_observation_space
 from scannav.configio import config_to_dict
 from scannav.env import rewards as R
 from scannav.env.config import EnvConfig
+from scannav.env.goal import GoalConfig, route_waypoints
 from scannav.env.noise import NoiseConfig
 from scannav.env.procgen_env import STREAM_STRIDE, TEST_SEED_BASE, CourseStream, ProcgenEnvConfig
 from scannav.env.scan_env import make_spaces
@@ -38,30 +41,56 @@ ISSUE_KINECT = NoiseConfig(enabled=True, disparity_fb_px_m=43.5, depth_dropout_p
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
+OWN_SPACING_M = 3.0
+"""The goal policy's own waypoint spacing (unlike the 5 m of the "unknown, 5 m waypoints" row)."""
+GOAL_CFG = GoalConfig(waypoint_spacing_m=OWN_SPACING_M, reach_radius_m=1.5, direction_noise_std=0.05)
+
+
 def _policy(seed: int = 3):
     obs, act = make_spaces(eval_env_config(EnvConfig(obs_mode="depth")))
     return random_init_policy(obs, act, seed=seed, network=NET)
 
 
-@pytest.fixture(scope="module")
-def flown():
-    """(rows, env configs seen by make_eval_env): the default specs with EPISODES each, noise off and Kinect."""
+def _goal_policy(seed: int = 4):
+    """A random-init goal-conditioned depth policy whose run config carries its own GoalConfig (3 m waypoints)."""
+    env_cfg = EnvConfig(obs_mode="depth", goal_obs=True, goal=GOAL_CFG)
+    obs, act = make_spaces(eval_env_config(env_cfg))
+    pol = random_init_policy(obs, act, seed=seed, network=NET)
+    pol.run_config = {"env": config_to_dict(env_cfg)}
+    return pol
+
+
+def _fly_spied(policy, specs, controller, noise=None):
+    """(rows, [(course name, env config, default waypoints or None)] of every env make_eval_env built)."""
     seen = []
     real = G.make_eval_env
 
     def spy(course, config=None, *a, **k):
         env = real(course, config, *a, **k)
-        seen.append((env.course.name, env.cfg))
+        seen.append((env.course.name, env.cfg, None if env.task.tracker is None else
+                     (env.task.default_waypoints_m.copy(), np.asarray(env.course.route_m),
+                      np.asarray(env.course.goal.region.center_m))))
         return env
 
     mp = pytest.MonkeyPatch()
     mp.setattr(G, "make_eval_env", spy)
     try:
-        rows = G.fly_generalisation(_policy(), G.default_specs(EPISODES), keep_records=EPISODES,
-                                    controller="general")
+        rows = G.fly_generalisation(policy, specs, noise, keep_records=EPISODES, controller=controller)
     finally:
         mp.undo()
     return rows, seen
+
+
+@pytest.fixture(scope="module")
+def flown():
+    """(rows, envs seen by make_eval_env): the default specs with EPISODES each, noise off and Kinect."""
+    return _fly_spied(_policy(), G.default_specs(EPISODES), "general")
+
+
+@pytest.fixture(scope="module")
+def flown_nav():
+    """The same for the goal-conditioned policy (it flies the waypoint rows instead of the plain unknown one)."""
+    return _fly_spied(_goal_policy(), G.default_specs(EPISODES), "navigator")
 
 
 # --------------------------------------------------------------------------- seeds and profiles
@@ -101,7 +130,8 @@ def test_kinect_profile_is_the_issues():
 
 def test_rows_flown(flown):
     rows, seen = flown
-    labels = [s.label for s in G.default_specs(EPISODES)]
+    labels = [s.label for s in G.default_specs(EPISODES) if not s.needs_goal]
+    assert labels == ["unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic"]
     assert [(r.spec.label, r.noise) for r in rows] == [(lb, n) for lb in labels for n in ("off", "kinect")]
     for r in rows:
         assert r.result.episodes == EPISODES and r.controller == "general" == r.result.controller
@@ -113,12 +143,13 @@ def test_rows_flown(flown):
                 assert e["course_seed"] == TEST_SEED_BASE + k
                 assert e["course_name"] == f"procgen_s{TEST_SEED_BASE + k}_d{r.spec.difficulty:g}"
     # Every env flown started at the course start; the Kinect rows' envs had the issue's noise, the others none.
-    assert all(cfg.start.mode == "D" for _, cfg in seen)
-    kinect = [cfg.noise for _, cfg in seen if cfg.noise.enabled]
+    assert all(cfg.start.mode == "D" and not cfg.goal_obs for _, cfg, _ in seen)
+    kinect = [cfg.noise for _, cfg, _ in seen if cfg.noise.enabled]
     assert kinect and all(n == ISSUE_KINECT for n in kinect)
-    flown_names = {name for name, _ in seen}
+    flown_names = {name for name, _, _ in seen}
     assert {"unknown", "static", "dynamic"} <= flown_names
-    assert sum(name.startswith("procgen_s") for name, cfg in seen if cfg.noise.enabled) == 2 * EPISODES
+    assert sum(name.startswith("procgen_s") for name, cfg, _ in seen if cfg.noise.enabled) == 2 * EPISODES
+    assert all("waypoint_count" not in e for r in rows for e in r.result.per_episode)
     # The noise changed what the policy saw: the paths differ.
     off, kin = rows[0].records[0].path_world_m, rows[1].records[0].path_world_m
     assert off.shape != kin.shape or not np.allclose(off, kin)
@@ -147,13 +178,15 @@ def test_failure_ends():
 
 # --------------------------------------------------------------------------- the section
 
-def _flights(rows, general: bool):
-    def entry(name, zero_shot=True):
-        pf = RG.PolicyFlights(name, Path(f"{name}.onnx"), name, zero_shot,
-                              [dataclasses.replace(r, controller=name) for r in rows], 1.0)
-        return pf
-    gen = entry("general") if general else RG.PolicyFlights("general", None)
-    return [gen, entry("static"), entry("dynamic")]
+def _flights(rows, general: bool, nav_rows=None):
+    """The section's entries: general (from ``rows`` or not shipped), navigator (from ``nav_rows`` or not
+    shipped), static and dynamic (from ``rows``)."""
+    def entry(name, rows, goal=False, zero_shot=True):
+        return RG.PolicyFlights(name, Path(f"{name}.onnx"), name, zero_shot,
+                                [dataclasses.replace(r, controller=name) for r in rows], 1.0, goal_input=goal)
+    gen = entry("general", rows) if general else RG.PolicyFlights("general", None)
+    nav = entry("navigator", nav_rows, goal=True) if nav_rows is not None else RG.PolicyFlights("navigator", None)
+    return [gen, nav, entry("static", rows), entry("dynamic", rows)]
 
 
 def _table_lines(md: str) -> list[list[str]]:
@@ -168,11 +201,13 @@ def test_section_without_general(flown, tmp_path):
                                        tmp_path, SECTIONS[1], "pol"))
     assert md.startswith("## 2. Generalisation\n")
     assert "- general: **not shipped yet** (no `general.onnx` or `general.pt` in `pol`)" in md
+    assert "- navigator: **not shipped yet** (no `navigator.onnx` or `navigator.pt` in `pol`)" in md
     table = _table_lines(md)
     assert table[0] == list(RG.DETAIL_HEAD) and len(table[0]) == 12
     body = table[2:]
     assert body[0][:2] == ["general", "not shipped yet (no general.onnx or general.pt in pol)"]
-    specialist = [ln for ln in body[1:]]
+    assert body[1][:2] == ["navigator", "not shipped yet (no navigator.onnx or navigator.pt in pol)"]
+    specialist = [ln for ln in body[2:]]
     assert len(specialist) == 2 * 5 * 2  # 2 policies x 5 course sets x 2 noise profiles
     assert {ln[2] for ln in specialist} == {"off", "kinect"}
     assert [ln[1] for ln in specialist[:10:2]] == ["unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic"]
@@ -181,6 +216,10 @@ def test_section_without_general(flown, tmp_path):
         assert all(re.fullmatch(r"\d+%", c) for c in ln[8:11])
     assert "| Courses | static (off / Kinect) | dynamic (off / Kinect) |" in md
     assert "Not drawn: the general policy is not shipped yet." in md
+    assert "Not drawn: the navigator is not shipped yet." in md and "navigator targets met" not in md
+    # The waypoint rows are described, but nobody flew them: no summary line for them.
+    assert f"- {G.UNKNOWN_WAYPOINTS}: {EPISODES} episodes on the `unknown` course" in md
+    assert f"| {G.UNKNOWN_WAYPOINTS} |" not in md
     assert "none of the" in md and "ground-truth contact" in md
     assert "Where failed episodes ended" in md and "- static / procgen d=0.5 / noise off:" in md
     assert list(tmp_path.iterdir()) == []
@@ -192,11 +231,12 @@ def test_section_with_general(flown, tmp_path):
                                        tmp_path, SECTIONS[1]))
     body = _table_lines(md)[2:]
     general = [ln for ln in body if ln[0] == "general"]
-    assert len(general) == 10 and len(body) == 30
+    assert len(general) == 10 and len(body) == 31  # + the navigator's "not shipped yet" line
     assert [ln[5] for ln in general if ln[2] == "off"] == [">= 50%", ">= 80%", ">= 60%", ">= 90%", ">= 80%"]
     assert all(ln[5] == ">= 0.9 x off" for ln in general if ln[2] == "kinect")
     assert re.search(r"\d+ of 10 general-policy targets met", md)
     assert "| Courses | general (off / Kinect) | static (off / Kinect) | dynamic (off / Kinect) |" in md
+    assert "- general: flown from `general.onnx`; trained on general (unknown is zero-shot); goal-blind;" in md
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert links == ["generalisation_general_unknown_top.png",
                      f"generalisation_general_procgen_s{TEST_SEED_BASE}_d0_5_top.png",
@@ -215,11 +255,15 @@ def test_loading_lists_a_missing_general(tmp_path):
         "model": model.state_dict(), "optimizer": {}, "kl_beta": 1.0,
         "counters": {"update": 1, "global_step": 10, "episodes": 1}, "rng": {}, "rollout": {}, "extra": {}})
     loaded = RG.load_section_policies(tmp_path)
-    assert [pf.name for pf, _ in loaded] == ["general", "static", "dynamic"]
-    assert [pf.shipped for pf, _ in loaded] == [False, True, False]
-    static = loaded[1][0]
+    assert [pf.name for pf, _ in loaded] == ["general", "navigator", "static", "dynamic"]
+    assert [pf.shipped for pf, _ in loaded] == [False, False, True, False]
+    static = loaded[2][0]
     assert static.path.name == "static.pt" and static.trained_on == "static" and static.zero_shot is True
+    assert static.goal_input is False and loaded[1][0].goal_input is None
+    # The goal-blind static policy flies 5 of the 7 rows (not the two waypoint rows).
     assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * 5 * EPISODES * 2
+    assert RG.episodes_to_fly(loaded + [(RG.PolicyFlights("navigator", Path("n.pt")), _goal_policy())],
+                              G.default_specs(EPISODES)) == (5 + 6) * EPISODES * 2
     # The .onnx is preferred where both are shipped (the held-out courses are flown with the .onnx).
     (tmp_path / "static.onnx").write_bytes(b"")
     assert RG.policy_file("static", tmp_path).name == "static.onnx" and RG.policy_file("general", tmp_path) is None
@@ -237,3 +281,138 @@ def test_training_courses_of_a_procgen_run():
     assert RG.trained_on_words(pol) == "generated courses (generator seeds 200000..299999) + static, dynamic"
     pol.run_config = {}
     assert G.seen_in_training(pol, "unknown") is None and RG.trained_on_words(pol) == "an unrecorded course"
+
+
+# --------------------------------------------------------------------------- goal-conditioned rows (issue 17)
+
+def test_waypoint_specs_are_validated():
+    specs = {s.label: s for s in G.default_specs(EPISODES)}
+    assert list(specs) == ["unknown", "unknown, 5 m waypoints", "unknown, final goal only", "procgen d=0.5",
+                           "procgen d=1.0", "static", "dynamic"]
+    wp, final, plain = specs[G.UNKNOWN_WAYPOINTS], specs[G.UNKNOWN_FINAL_GOAL], specs["unknown"]
+    assert wp.waypoint_spacing_m == 5.0 and wp.spacing_m() == 5.0 and wp.needs_goal and wp.course == "unknown"
+    assert final.final_goal_only and final.spacing_m() == G.FINAL_GOAL_ONLY_SPACING_M and final.needs_goal
+    assert [(s.flown_by(True), s.flown_by(False)) for s in (plain, wp, final, specs["static"])] == \
+        [(False, True), (True, False), (True, False), (True, True)]
+    assert specs["static"].spacing_m() is None and not specs["static"].sets_waypoints
+    assert G.CourseSpec("g", course="static", goal_input=True).needs_goal  # goal-only, own spacing
+    assert wp.with_episodes(7).waypoint_spacing_m == 5.0 and final.with_episodes(7).final_goal_only
+    G.CourseSpec("procgen, 2 m waypoints", difficulty=0.5, waypoint_spacing_m=2)  # an int is fine
+    for bad in (0.0, -5.0, float("nan"), float("inf"), True, "5"):
+        with pytest.raises(ValueError, match="waypoint_spacing_m must be a finite number > 0"):
+            G.CourseSpec("bad", course="unknown", waypoint_spacing_m=bad)
+    with pytest.raises(ValueError, match="at most one of waypoint_spacing_m and final_goal_only"):
+        G.CourseSpec("both", course="unknown", waypoint_spacing_m=5.0, final_goal_only=True)
+    with pytest.raises(ValueError, match="need a goal input, but goal_input is False"):
+        G.CourseSpec("blind", course="unknown", final_goal_only=True, goal_input=False)
+    with pytest.raises(ValueError, match="final_goal_only must be a bool"):
+        G.CourseSpec("x", course="unknown", final_goal_only=1)
+    with pytest.raises(ValueError, match="goal_input must be None, True or False"):
+        G.CourseSpec("x", course="unknown", goal_input="yes")
+    with pytest.raises(ValueError, match="label must be a non-empty string"):
+        G.CourseSpec(" ", course="unknown")
+    with pytest.raises(ValueError, match="labels must be unique"):
+        G.fly_generalisation(_policy(), [plain, plain])
+
+
+def test_goal_blind_policy_skips_the_waypoint_rows():
+    blind = _policy()
+    specs = G.default_specs(EPISODES)
+    assert not G.has_goal_input(blind) and G.has_goal_input(_goal_policy())
+    assert [s.label for s in G.specs_for(blind, specs)] == ["unknown", "procgen d=0.5", "procgen d=1.0", "static",
+                                                           "dynamic"]
+    assert [s.label for s in G.specs_for(_goal_policy(), specs)] == [s.label for s in specs[1:]]
+    goal_rows = [s for s in specs if s.needs_goal]
+    with pytest.raises(ValueError, match="flies none of the specs"):
+        G.fly_generalisation(blind, goal_rows)
+    with pytest.raises(ValueError, match="goal-conditioned policies only; 'untrained' has no goal input"):
+        G.fly_spec(blind, goal_rows[0], "off", G.NOISE_OFF)
+
+
+def test_goal_policy_flies_the_waypoint_rows(flown_nav):
+    rows, seen = flown_nav
+    labels = [s.label for s in G.default_specs(EPISODES)][1:]  # all but the goal-blind "unknown"
+    assert [(r.spec.label, r.noise) for r in rows] == [(lb, n) for lb in labels for n in ("off", "kinect")]
+    for r in rows:
+        assert r.result.episodes == EPISODES and r.controller == "navigator" and r.contact_successes == []
+        for e in r.result.per_episode:
+            assert 1 <= e["waypoint_count"] and 0 <= e["waypoints_reached"] <= e["waypoint_count"]
+    # Every env had the goal input with the policy's own reach radius and goal noise, and the Kinect rows'
+    # camera noise; only the spacing changes per row.
+    assert all(cfg.goal_obs and cfg.start.mode == "D" for _, cfg, _ in seen)
+    assert {dataclasses.replace(cfg.goal, waypoint_spacing_m=1.0) for _, cfg, _ in seen} == \
+        {dataclasses.replace(GOAL_CFG, waypoint_spacing_m=1.0)}
+    assert {cfg.noise for _, cfg, _ in seen if cfg.noise.enabled} == {ISSUE_KINECT}
+    unknown = [(cfg, wp) for name, cfg, wp in seen if name == "unknown"]
+    spacings = sorted({cfg.goal.waypoint_spacing_m for cfg, _ in unknown})
+    assert spacings == [5.0, G.FINAL_GOAL_ONLY_SPACING_M]
+    for cfg, (waypoints, route, centre) in unknown:
+        if cfg.goal.waypoint_spacing_m == 5.0:  # the route every 5 m, ending at the goal centre
+            expected = route_waypoints(route, 5.0, centre)[0]
+            assert len(waypoints) > 3 and np.allclose(waypoints, expected)
+            assert np.allclose(np.linalg.norm(np.diff(waypoints[:3], axis=0), axis=1), 5.0, atol=1.0)
+        else:  # the goal centre alone
+            assert waypoints.shape == (1, 3) and np.allclose(waypoints[0], centre)
+    # The rows without a spacing of their own flew the policy's 3 m.
+    others = {cfg.goal.waypoint_spacing_m for name, cfg, _ in seen if name != "unknown"}
+    assert others == {OWN_SPACING_M}
+    by = {(r.spec.label, r.noise): r for r in rows}
+    n5 = len(route_waypoints(unknown[0][1][1], 5.0)[0])
+    assert all(e["waypoint_count"] == n5 for e in by[(G.UNKNOWN_WAYPOINTS, "off")].result.per_episode)
+    assert all(e["waypoint_count"] == 1 for e in by[(G.UNKNOWN_FINAL_GOAL, "kinect")].result.per_episode)
+
+
+def test_waypoints_advance_along_a_row():
+    """The 5 m row's env advances its target as the drone passes its waypoints (a drone put onto them)."""
+    spec = next(s for s in G.default_specs(1) if s.label == G.UNKNOWN_WAYPOINTS)
+    cfg = G.generalisation_env_config(_goal_policy(), G.NOISE_OFF, spec=spec)
+    env = G.make_eval_env("unknown", cfg)
+    try:
+        _, info = env.reset(seed=0)
+        assert info["waypoint_index"] == 0 and np.allclose(info["target_world_m"], env.task.default_waypoints_m[0])
+        assert env.task.tracker.reach_radius_m == GOAL_CFG.reach_radius_m  # the policy's own radius
+        for k in (0, 1):
+            env.task.tracker.update(env.task.default_waypoints_m[k][None])  # the drone on waypoint k
+            assert int(env.task.tracker.index[0]) == k + 1
+        # 5 m apart (the 1.5 m radius reaches only the current target)
+        assert 4.0 < np.linalg.norm(env.task.default_waypoints_m[2] - env.task.default_waypoints_m[1]) <= 5.0
+    finally:
+        env.close()
+
+
+def test_section_with_navigator(flown, flown_nav, tmp_path):
+    rows, _ = flown
+    nav_rows, _ = flown_nav
+    md = "\n".join(RG.section_markdown(_flights(rows, general=False, nav_rows=nav_rows), G.default_specs(EPISODES),
+                                       tmp_path, tmp_path, SECTIONS[1]))
+    assert "- navigator: flown from `navigator.onnx`; trained on navigator (unknown is zero-shot); " \
+           "goal-conditioned;" in md
+    assert (f"- {G.UNKNOWN_WAYPOINTS}: {EPISODES} episodes on the `unknown` course (seeds 0..{EPISODES - 1}); "
+            "goal-conditioned policies only, waypoints every 5 m of the route ending at the goal centre") in md
+    assert f"- {G.UNKNOWN_FINAL_GOAL}: {EPISODES} episodes on the `unknown` course" in md
+    body = _table_lines(md)[2:]
+    nav = [ln for ln in body if ln[0] == "navigator"]
+    assert [(ln[1], ln[2]) for ln in nav] == [(s.label, n) for s in G.default_specs(EPISODES)[1:]
+                                              for n in ("off", "kinect")]
+    assert [ln[5] for ln in nav if ln[2] == "off"] == [">= 90%", "-", ">= 95%", ">= 85%", ">= 95%", ">= 90%"]
+    assert all(ln[5] == ln[6] == "-" for ln in nav if ln[2] == "kinect")
+    assert all(ln[6] in ("met", "not met") for ln in nav if ln[2] == "off" and ln[5] != "-")
+    assert re.search(r"\d+ of 5 navigator targets met \(issue 17", md)
+    assert "general-policy targets met" not in md
+    # Summary: the goal-blind specialists read "n/a" on the waypoint rows, the navigator "-" on plain unknown.
+    summary = {ln.split(" | ")[0].lstrip("| "): ln for ln in md.splitlines() if ln.startswith("| unknown")}
+    assert summary["unknown"].startswith("| unknown | - | ")  # navigator column first (general not shipped)
+    for label in (G.UNKNOWN_WAYPOINTS, G.UNKNOWN_FINAL_GOAL):
+        cells = [c.strip() for c in summary[label].strip("|").split("|")]
+        assert re.fullmatch(r"\d+% / \d+%", cells[1]) and cells[2:] == [RG.NO_GOAL, RG.NO_GOAL]
+    assert f"- navigator / {G.UNKNOWN_FINAL_GOAL} / noise off:" in md or \
+        all(e["success"] for e in nav_rows[2].result.per_episode)
+    assert "### Trajectories of the navigator" in md and "Not drawn: the general policy is not shipped yet." in md
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert links == ["generalisation_navigator_unknown_5_m_waypoints_top.png",
+                     "generalisation_navigator_unknown_final_goal_only_top.png",
+                     f"generalisation_navigator_procgen_s{TEST_SEED_BASE}_d0_5_top.png",
+                     f"generalisation_navigator_procgen_s{TEST_SEED_BASE}_d1_top.png"]
+    assert all((tmp_path / p).stat().st_size > 1000 for p in links)
+    assert re.search(r"unknown, final goal only, episode seed \d: \w+ after \d+ steps, [\d.]+ m flown, "
+                     r"[01] of 1 waypoints reached", md)

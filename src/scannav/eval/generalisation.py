@@ -17,6 +17,17 @@ row's noise profile: :data:`NOISE_OFF` or the Kinect-like :data:`KINECT_NOISE`
 (the issue's profile: disparity quantisation for ``f b = 43.5 px m``, 5 %
 depth dropout, RGB noise of 6 levels, brightness jitter 0.2).
 
+A goal-conditioned policy (the navigator of issue 17, observation key ``goal``)
+follows the env's default waypoint list: the course route resampled every
+``GoalConfig.waypoint_spacing_m`` ending at the goal centre. A spec can set
+that spacing (:attr:`CourseSpec.waypoint_spacing_m`, "unknown, 5 m waypoints")
+or leave the goal centre as the only waypoint
+(:attr:`CourseSpec.final_goal_only`); such rows need a goal input and a
+goal-blind policy does not fly them. The plain "unknown" row is the goal-blind
+policies' zero-shot row (:attr:`CourseSpec.goal_input` False): a goal-conditioned
+policy flies the unknown course in its two waypoint rows instead, so that no
+row is flown twice under two names.
+
 :func:`fly_generalisation` flies a policy on a list of specs under each noise
 profile and returns one :class:`GeneralisationRow` per (spec, profile): the
 aggregate :class:`~scannav.eval.evaluate.EvalResult` with per-episode end sites
@@ -28,6 +39,7 @@ for trajectory figures.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -46,6 +58,12 @@ NOISE_PROFILES: dict[str, NoiseConfig] = {"off": NOISE_OFF, "kinect": KINECT_NOI
 """Profile name -> camera noise; every row is flown under each, in this order."""
 TRAINING_SEED_LIMIT = TEST_SEED_BASE
 """Every training stream's generator seeds stay below this (``ProcgenEnvConfig.seed < 10``, stride 100 000)."""
+FINAL_GOAL_ONLY_SPACING_M = 1e9
+"""Waypoint spacing flown for :attr:`CourseSpec.final_goal_only`, metres. ``GoalConfig`` wants a finite
+spacing; one longer than any course route makes :func:`~scannav.env.goal.route_waypoints` return the goal
+centre alone (and :func:`fly_spec` checks that it did)."""
+ROW_WAYPOINT_SPACING_M = 5.0
+"""Spacing of the default specs' "unknown, N m waypoints" row (issue 17: waypoints every 5 m of the route)."""
 
 
 @dataclass(frozen=True)
@@ -62,8 +80,19 @@ class CourseSpec:
     """Episodes: on the fixed course (seeds 0..episodes-1), or one per generated course."""
     seed_base: int = TEST_SEED_BASE
     """Generator seed of the first test course; must be >= TEST_SEED_BASE (disjoint from training)."""
+    waypoint_spacing_m: float | None = None
+    """Goal-conditioned policies: the spacing of the default waypoint list along the route, metres, replacing
+    the policy's own ``GoalConfig.waypoint_spacing_m`` (None: the policy's own). Needs a goal input."""
+    final_goal_only: bool = False
+    """Goal-conditioned policies: the goal centre is the only waypoint (no intermediate waypoints along the
+    route). Needs a goal input; excludes ``waypoint_spacing_m``."""
+    goal_input: bool | None = None
+    """Which policies fly the row: None every one, True goal-conditioned ones only (implied by
+    ``waypoint_spacing_m`` and ``final_goal_only``), False goal-blind ones only."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.label, str) or not self.label.strip():
+            raise ValueError(f"CourseSpec: label must be a non-empty string, got {self.label!r}")
         if (self.course is None) == (self.difficulty is None):
             raise ValueError(f"CourseSpec {self.label!r}: give exactly one of course and difficulty")
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
@@ -74,6 +103,42 @@ class CourseSpec:
             if self.seed_base < TEST_SEED_BASE:
                 raise ValueError(f"CourseSpec {self.label!r}: seed_base {self.seed_base} is below TEST_SEED_BASE "
                                  f"{TEST_SEED_BASE}, where the training streams' courses are")
+        if self.waypoint_spacing_m is not None:
+            w = self.waypoint_spacing_m
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w <= 0:
+                raise ValueError(f"CourseSpec {self.label!r}: waypoint_spacing_m must be a finite number > 0 metres "
+                                 f"or None, got {w!r} (for the goal alone use final_goal_only=True)")
+            if self.final_goal_only:
+                raise ValueError(f"CourseSpec {self.label!r}: give at most one of waypoint_spacing_m and "
+                                 "final_goal_only")
+        if not isinstance(self.final_goal_only, bool):
+            raise ValueError(f"CourseSpec {self.label!r}: final_goal_only must be a bool, got {self.final_goal_only!r}")
+        if self.goal_input not in (None, True, False):
+            raise ValueError(f"CourseSpec {self.label!r}: goal_input must be None, True or False, "
+                             f"got {self.goal_input!r}")
+        if self.goal_input is False and self.sets_waypoints:
+            raise ValueError(f"CourseSpec {self.label!r}: waypoint_spacing_m / final_goal_only need a goal input, "
+                             "but goal_input is False (goal-blind policies only)")
+
+    @property
+    def sets_waypoints(self) -> bool:
+        """The row sets the waypoint list (a spacing or the final goal only) instead of the policy's own."""
+        return self.waypoint_spacing_m is not None or self.final_goal_only
+
+    @property
+    def needs_goal(self) -> bool:
+        """Only goal-conditioned policies fly the row."""
+        return self.goal_input is True or self.sets_waypoints
+
+    def flown_by(self, has_goal: bool) -> bool:
+        """Whether a policy with (``has_goal``) or without a goal input flies this row."""
+        if self.needs_goal:
+            return has_goal
+        return self.goal_input is None or not has_goal
+
+    def spacing_m(self) -> float | None:
+        """The waypoint spacing this row flies, metres (None: the policy's own)."""
+        return FINAL_GOAL_ONLY_SPACING_M if self.final_goal_only else self.waypoint_spacing_m
 
     @property
     def procgen(self) -> bool:
@@ -88,9 +153,22 @@ class CourseSpec:
         return dataclasses.replace(self, episodes=episodes)
 
 
+UNKNOWN_WAYPOINTS = f"unknown, {ROW_WAYPOINT_SPACING_M:g} m waypoints"
+"""Label of the navigator's unknown row with waypoints every :data:`ROW_WAYPOINT_SPACING_M` of the route."""
+UNKNOWN_FINAL_GOAL = "unknown, final goal only"
+"""Label of the navigator's unknown row with the goal centre as its only waypoint."""
+
+
 def default_specs(episodes: int = 100) -> tuple[CourseSpec, ...]:
-    """Issue 14's rows: unknown (zero-shot), test courses at difficulty 0.5 and 1.0, static, dynamic."""
-    return (CourseSpec("unknown", course="unknown", episodes=episodes),
+    """The section's rows, in table order.
+
+    Issue 14's: unknown (zero-shot; goal-blind policies), test courses at difficulty 0.5 and 1.0, static,
+    dynamic. Issue 17's for goal-conditioned policies: unknown with waypoints every 5 m of its route, and unknown
+    with the final goal only; they fly the test courses, static and dynamic with their own waypoint spacing."""
+    return (CourseSpec("unknown", course="unknown", episodes=episodes, goal_input=False),
+            CourseSpec(UNKNOWN_WAYPOINTS, course="unknown", episodes=episodes,
+                       waypoint_spacing_m=ROW_WAYPOINT_SPACING_M),
+            CourseSpec(UNKNOWN_FINAL_GOAL, course="unknown", episodes=episodes, final_goal_only=True),
             CourseSpec("procgen d=0.5", difficulty=0.5, episodes=episodes),
             CourseSpec("procgen d=1.0", difficulty=1.0, episodes=episodes),
             CourseSpec("static", course="static", episodes=episodes),
@@ -135,7 +213,8 @@ class GeneralisationRow:
     controller: str
     """Policy name."""
     result: EvalResult
-    """Aggregate; ``per_episode[k]`` has the end site and, for test courses, ``course_seed``/``course_name``."""
+    """Aggregate; ``per_episode[k]`` has the end site, for test courses ``course_seed``/``course_name``, and
+    for a goal-conditioned policy ``waypoint_count``/``waypoints_reached``."""
     records: list[EpisodeRecord] = field(default_factory=list)
     """The first ``keep_records`` episodes (for trajectory figures)."""
 
@@ -145,9 +224,23 @@ class GeneralisationRow:
         return [k for k, e in enumerate(self.result.per_episode) if e["success"] and e["crash"]]
 
 
-def generalisation_env_config(policy, noise: NoiseConfig, max_steps: int | None = None):
-    """``policy``'s own env config (start mode D) with camera noise ``noise``."""
-    return dataclasses.replace(policy_env_config(policy, None, max_steps), noise=noise)
+def generalisation_env_config(policy, noise: NoiseConfig, max_steps: int | None = None,
+                              spec: CourseSpec | None = None):
+    """``policy``'s own env config (start mode D) with camera noise ``noise``, and the waypoint spacing of
+    ``spec`` where it sets one. ValueError if ``spec`` needs a goal input that ``policy`` lacks."""
+    cfg = dataclasses.replace(policy_env_config(policy, None, max_steps), noise=noise)
+    if spec is not None and spec.needs_goal and not cfg.goal_obs:
+        raise ValueError(f"CourseSpec {spec.label!r} is flown by goal-conditioned policies only; "
+                         f"{getattr(policy, 'name', 'this policy')!r} has no goal input")
+    if spec is not None and spec.sets_waypoints:
+        # Only the spacing changes: the reach radius, distance clip and goal noise stay the policy's own.
+        cfg = dataclasses.replace(cfg, goal=dataclasses.replace(cfg.goal, waypoint_spacing_m=spec.spacing_m()))
+    return cfg
+
+
+def has_goal_input(policy) -> bool:
+    """Whether ``policy`` is goal-conditioned (its env config has the ``goal`` observation)."""
+    return bool(policy_env_config(policy).goal_obs)
 
 
 def _generate(spec: CourseSpec, seed: int):
@@ -156,12 +249,31 @@ def _generate(spec: CourseSpec, seed: int):
     return generate_course(seed, spec.difficulty)
 
 
+def _check_waypoints(spec: CourseSpec, env) -> None:
+    """A final-goal-only row must fly the goal centre alone (a route longer than the spacing would not)."""
+    if spec.final_goal_only and len(env.task.default_waypoints_m) != 1:
+        raise ValueError(f"CourseSpec {spec.label!r}: course {env.course.name!r} got "
+                         f"{len(env.task.default_waypoints_m)} waypoints with spacing {spec.spacing_m():g} m, "
+                         "not the goal alone")
+
+
+def _waypoint_ends(env) -> dict:
+    """How far along its waypoint list the drone of ``env`` (after an episode) got; {} without a goal input."""
+    tr = env.task.tracker
+    if tr is None:
+        return {}
+    return {"waypoint_count": int(len(tr.waypoints[0])), "waypoints_reached": int(tr.index[0]) + int(tr.done[0])}
+
+
 def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, max_steps: int | None = None,
              keep_records: int = 0, progress=None, controller: str | None = None) -> GeneralisationRow:
     """Fly ``policy`` deterministically on the courses of ``spec`` under camera noise ``noise``.
 
-    ``controller``: the label in the results (default: ``policy.name``)."""
-    cfg = generalisation_env_config(policy, noise, max_steps)
+    A spec that sets waypoints flies the env's default list with its spacing (ValueError for a goal-blind
+    policy). A goal-conditioned policy's episodes also record ``waypoint_count`` (the list's length) and
+    ``waypoints_reached`` (waypoints passed, the final one included). ``controller``: the label in the results
+    (default: ``policy.name``)."""
+    cfg = generalisation_env_config(policy, noise, max_steps, spec)
     fn = policy.policy_fn(deterministic=True)
     records, sites, extra = [], [], []
     if spec.procgen:
@@ -170,9 +282,10 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
             try:
                 if k == 0:
                     policy.check_compatible(env.observation_space)
+                _check_waypoints(spec, env)
                 rec = fly_episode(env, fn, seed=k)
                 sites += end_sites([rec], env)
-                extra.append({"course_seed": seed, "course_name": env.course.name})
+                extra.append({"course_seed": seed, "course_name": env.course.name, **_waypoint_ends(env)})
             finally:
                 env.close()
             records.append(rec)
@@ -182,8 +295,10 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
         env = make_eval_env(spec.course, cfg)
         try:
             policy.check_compatible(env.observation_space)
+            _check_waypoints(spec, env)
             for k in range(spec.episodes):
                 records.append(fly_episode(env, fn, seed=k))
+                extra.append(_waypoint_ends(env))
                 if progress is not None:
                     progress.update(1)
             sites = end_sites(records, env)
@@ -198,13 +313,22 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
     return GeneralisationRow(spec, noise_name, noise, controller, result, records[:keep_records])
 
 
+def specs_for(policy, specs: Sequence[CourseSpec]) -> list[CourseSpec]:
+    """The specs of ``specs`` that ``policy`` flies (:meth:`CourseSpec.flown_by` its goal input), in order."""
+    goal = has_goal_input(policy)
+    return [s for s in specs if s.flown_by(goal)]
+
+
 def fly_generalisation(policy, specs: Sequence[CourseSpec], noise: Mapping[str, NoiseConfig] | None = None, *,
                        max_steps: int | None = None, keep_records: int = 0, progress=None,
                        controller: str | None = None) -> list[GeneralisationRow]:
-    """Fly ``policy`` on every spec under every noise profile (default :data:`NOISE_PROFILES`).
+    """Fly ``policy`` on every spec it flies (:func:`specs_for`) under every noise profile (default
+    :data:`NOISE_PROFILES`).
 
     ``policy``: a :class:`~scannav.agent.inference.LoadedPolicy` or :class:`~scannav.agent.onnx_policy.OnnxPolicy`.
-    Returns one row per (spec, profile), spec-major: ``[spec0/off, spec0/kinect, spec1/off, ...]``.
+    Returns one row per (spec, profile), spec-major: ``[spec0/off, spec0/kinect, spec1/off, ...]``. Specs
+    the policy does not fly are left out: those needing a goal input for a goal-blind policy, those for goal-blind
+    policies only (``goal_input=False``) for a goal-conditioned one; ValueError if none is left.
     The fixed courses' envs are built (and checked against the policy) before anything is flown, so
     an unknown course or a misfit policy fails first. ``controller``: the label in the results
     (default: ``policy.name``). ``progress``: an optional tqdm bar, advanced per episode.
@@ -212,16 +336,23 @@ def fly_generalisation(policy, specs: Sequence[CourseSpec], noise: Mapping[str, 
     noise = dict(NOISE_PROFILES if noise is None else noise)
     if not specs or not noise:
         raise ValueError("fly_generalisation: no specs or no noise profiles")
-    cfg = generalisation_env_config(policy, NOISE_OFF, max_steps)
-    for spec in specs:  # fail early: a missing course file or an observation the policy cannot read
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"fly_generalisation: spec labels must be unique (rows are keyed by them), got {labels}")
+    flown = specs_for(policy, specs)
+    if not flown:
+        raise ValueError(f"fly_generalisation: {controller or policy.name!r} flies none of the specs {labels} "
+                         f"(goal input: {has_goal_input(policy)})")
+    for spec in flown:  # fail early: a missing course file or an observation the policy cannot read
         if not spec.procgen:
-            env = make_eval_env(spec.course, cfg)
+            env = make_eval_env(spec.course, generalisation_env_config(policy, NOISE_OFF, max_steps, spec))
             try:
                 policy.check_compatible(env.observation_space)
+                _check_waypoints(spec, env)
             finally:
                 env.close()
     rows = []
-    for spec in specs:
+    for spec in flown:
         for name, nz in noise.items():
             if progress is not None:
                 progress.set_postfix_str(f"{controller or policy.name} / {spec.label} / noise {name}")

@@ -3,8 +3,9 @@
 Inputs:
 
 - the shipped policies ``<policies>/<name>.pt`` (:mod:`scannav.policies`), flown now; the Generalisation
-  section (:mod:`scannav.reproduce.report.generalisation`) flies ``general``, ``static`` and ``dynamic``
-  from their ``.onnx`` (else ``.pt``) files and lists one not shipped yet;
+  section (:mod:`scannav.reproduce.report.generalisation`) flies ``general``, ``navigator`` (goal-conditioned:
+  its own waypoint rows on unknown), ``static`` and ``dynamic`` from their ``.onnx`` (else ``.pt``) files and
+  lists one not shipped yet;
 - the training logs ``<logs>/<name>/`` (:mod:`scannav.reproduce.report.logs`);
 - the ablation runs ``<logs>/ablation/<scheme>-s<seed>/``, summarised by
   :mod:`scannav.reproduce.ablation.table` and drawn by :mod:`scannav.reproduce.ablation.figure`
@@ -88,7 +89,8 @@ class ReportConfig:
     """Run name → success-from-start threshold whose first crossing is reported (issue 7: 90 % on static)."""
     generalisation_policies: tuple[str, ...] = GENERALISATION_POLICIES
     """Policies of the Generalisation section (each ``<name>.onnx``, else ``.pt``; one not shipped is listed as
-    "not shipped yet" there, whatever ``allow_missing`` says: the general policy is still training)."""
+    "not shipped yet" there, whatever ``allow_missing`` says: the general policy and the navigator are still
+    training)."""
     generalisation_episodes: int | None = None
     """Episodes per Generalisation row (fixed course: seeds 0..N-1; test courses: N courses, one episode each);
     None: ``episodes``."""

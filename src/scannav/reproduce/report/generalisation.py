@@ -5,13 +5,17 @@ Rows (:func:`scannav.eval.generalisation.default_specs`): the unknown course
 (generator seeds from ``TEST_SEED_BASE`` = 10**6 up, disjoint from every
 training stream), static and dynamic; each flown from the course start,
 deterministically, with noise off and with the Kinect-like profile. The
-flying is :func:`scannav.eval.generalisation.fly_generalisation`; this module
-picks the shipped files, renders the tables, the failure ends and the
-trajectory figures of the general policy.
+goal-conditioned navigator (issue 17) flies the test courses, static and
+dynamic too, and the unknown course in two rows of its own: waypoints every
+5 m of its route, and the final goal only; the goal-blind policies fly the
+plain "unknown" row and show "n/a" in the navigator's. The flying is
+:func:`scannav.eval.generalisation.fly_generalisation`; this module picks the
+shipped files, renders the tables, the failure ends and the trajectory figures
+of the general policy and the navigator.
 
 Each policy flies its ``<name>.onnx`` (the file the held-out courses of issue 14
 are flown with), or ``<name>.pt`` where no ``.onnx`` is shipped; one not shipped
-at all (``general`` while it trains) is listed as "not shipped yet" and the
+at all (``general`` and ``navigator`` while they train) is listed as "not shipped yet" and the
 other rows are still flown.
 
 There is no cache: like Table 1, every row is flown again on each build.
@@ -19,21 +23,38 @@ There is no cache: like Table 1, every row is flown again on each build.
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from ...eval.generalisation import KINECT_NOISE, NOISE_PROFILES, CourseSpec, GeneralisationRow, failure_ends
+from ...eval.generalisation import (KINECT_NOISE, NOISE_PROFILES, UNKNOWN_FINAL_GOAL, UNKNOWN_WAYPOINTS, CourseSpec,
+                                    GeneralisationRow, failure_ends)
 
-POLICIES = ("general", "static", "dynamic")
-"""Policies of the section, in table order: the generalist first, then the specialists for comparison."""
+POLICIES = ("general", "navigator", "static", "dynamic")
+"""Policies of the section, in table order: the generalist, the goal-conditioned navigator, then the
+specialists for comparison."""
 GENERAL = "general"
-"""The policy whose targets are assessed and whose trajectories are drawn."""
+"""The goal-blind generalist (issue 14): targets assessed, trajectories drawn."""
+NAVIGATOR = "navigator"
+"""The goal-conditioned navigator (issue 17): targets assessed, trajectories drawn."""
 TARGETS = {"unknown": 0.5, "procgen d=0.5": 0.8, "procgen d=1.0": 0.6, "static": 0.9, "dynamic": 0.8}
 """Issue 14's targets for the general policy, noise off: row label -> success from the start."""
+NAVIGATOR_TARGETS = {"procgen d=0.5": 0.95, "procgen d=1.0": 0.85, UNKNOWN_WAYPOINTS: 0.9, "static": 0.95,
+                     "dynamic": 0.9}
+"""Issue 17's targets for the navigator, noise off (the final-goal-only unknown row is reported without one)."""
+POLICY_TARGETS = {GENERAL: TARGETS, NAVIGATOR: NAVIGATOR_TARGETS}
+"""Policy -> its noise-free targets; the other policies' rows have none."""
 NOISE_KEEP = 0.9
 """Under the Kinect-like noise each general rate should be at least this fraction of its noise-free rate."""
+NOISE_KEEP_OF = {GENERAL: NOISE_KEEP}
+"""Policy -> its Kinect-like target as a fraction of the noise-free rate (issue 17 sets none for the navigator,
+whose Kinect rows are reported with their ratio only)."""
+FIGURE_POLICIES = (GENERAL, NAVIGATOR)
+"""Policies whose trajectories are drawn (they keep their episode records)."""
+NO_GOAL = "n/a (no goal input)"
+"""Summary cell of a row that needs a goal input, for a goal-blind policy."""
 
 
 @dataclass
@@ -50,6 +71,8 @@ class PolicyFlights:
     rows: list[GeneralisationRow] = field(default_factory=list)
     wall_s: float = 0.0
     """Wall-clock seconds spent flying its rows."""
+    goal_input: bool | None = None
+    """Whether it is goal-conditioned (observation key ``goal``; None: not shipped)."""
 
     @property
     def shipped(self) -> bool:
@@ -73,7 +96,7 @@ def load_section_policies(policy_dir: str | Path | None, policies: Sequence[str]
     """(entry, loaded policy or None) per name of ``policies``: every shipped one loaded, so that a corrupt file
     fails before anything is flown."""
     from ...agent.inference import load_policy
-    from ...eval.generalisation import seen_in_training
+    from ...eval.generalisation import has_goal_input, seen_in_training
 
     out = []
     for name in policies:
@@ -84,6 +107,7 @@ def load_section_policies(policy_dir: str | Path | None, policies: Sequence[str]
             pf.trained_on = trained_on_words(pol)
             seen = seen_in_training(pol, "unknown")
             pf.zero_shot = None if seen is None else not seen
+            pf.goal_input = has_goal_input(pol)
         out.append((pf, pol))
     return out
 
@@ -106,14 +130,15 @@ def fly_section(loaded: Sequence[tuple[PolicyFlights, object]], specs: Sequence[
                 max_steps: int | None = None, progress=None) -> list[PolicyFlights]:
     """Fly the rows of every shipped policy of ``loaded`` (:func:`load_section_policies`); returns the entries.
 
-    The general policy keeps its episode records (for the trajectory figures)."""
+    Each policy flies the specs it can (:func:`scannav.eval.generalisation.specs_for`: the waypoint rows need a
+    goal input). The general policy and the navigator keep their episode records (for the trajectory figures)."""
     from ...eval.generalisation import fly_generalisation
 
     for pf, pol in loaded:
         if pol is None:
             continue
         t0 = time.perf_counter()
-        keep = max(s.episodes for s in specs) if pf.name == GENERAL else 0
+        keep = max(s.episodes for s in specs) if pf.name in FIGURE_POLICIES else 0
         pf.rows = fly_generalisation(pol, specs, max_steps=max_steps, keep_records=keep, progress=progress,
                                      controller=pf.name)
         pf.wall_s = time.perf_counter() - t0
@@ -122,7 +147,10 @@ def fly_section(loaded: Sequence[tuple[PolicyFlights, object]], specs: Sequence[
 
 def episodes_to_fly(loaded: Sequence[tuple[PolicyFlights, object]], specs: Sequence[CourseSpec]) -> int:
     """Episodes :func:`fly_section` flies (for a progress bar's total)."""
-    return sum(pol is not None for _, pol in loaded) * sum(s.episodes for s in specs) * len(NOISE_PROFILES)
+    from ...eval.generalisation import specs_for
+
+    return sum(s.episodes for _, pol in loaded if pol is not None for s in specs_for(pol, specs)) \
+        * len(NOISE_PROFILES)
 
 
 # --------------------------------------------------------------------------- markdown
@@ -150,27 +178,43 @@ def _ratio(pf: PolicyFlights, row: GeneralisationRow) -> float | None:
 
 
 def target_cells(pf: PolicyFlights, row: GeneralisationRow) -> tuple[str, str]:
-    """(target, met?) of a row: the general policy's issue-14 targets; "-" for the others."""
-    if pf.name != GENERAL or row.spec.label not in TARGETS:
+    """(target, met?) of a row: the general policy's issue-14 and the navigator's issue-17 targets; "-" for the
+    others (and for the navigator's Kinect-like rows, which issue 17 gives no target)."""
+    targets = POLICY_TARGETS.get(pf.name, {})
+    if row.spec.label not in targets:
         return "-", "-"
     if row.noise == "off":
-        t = TARGETS[row.spec.label]
+        t = targets[row.spec.label]
         return f">= {_pct(t)}", "met" if row.result.success_rate >= t else "not met"
+    if pf.name not in NOISE_KEEP_OF:
+        return "-", "-"
+    keep = NOISE_KEEP_OF[pf.name]
     ratio = _ratio(pf, row)
-    met = "met" if ratio is not None and ratio >= NOISE_KEEP else "not met"
-    return f">= {NOISE_KEEP:g} x off", met
+    met = "met" if ratio is not None and ratio >= keep else "not met"
+    return f">= {keep:g} x off", met
 
 
-def summary_markdown(flights: Sequence[PolicyFlights]) -> str:
-    """Courses x shipped policies: success from the start, noise off / Kinect-like."""
+def summary_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpec] = ()) -> str:
+    """Courses x shipped policies: success from the start, noise off / Kinect-like.
+
+    Rows in the order of ``specs`` (then any other flown label); a row needing a goal input reads
+    :data:`NO_GOAL` for a goal-blind policy, any other row a policy did not fly "-"."""
     shipped = [pf for pf in flights if pf.shipped]
-    labels = list(dict.fromkeys(r.spec.label for pf in shipped for r in pf.rows))
+    spec_of = {s.label: s for s in specs}
+    for pf in shipped:
+        for r in pf.rows:
+            spec_of.setdefault(r.spec.label, r.spec)
+    flown = {r.spec.label for pf in shipped for r in pf.rows}
+    labels = [lb for lb in spec_of if lb in flown]
     head = ["Courses"] + [f"{pf.name} (off / Kinect)" for pf in shipped]
     lines = [_line(head), "|" + "---|" * len(head)]
     for label in labels:
         cells = [label]
         for pf in shipped:
             by = _rows_by(pf)
+            if not any((label, n) in by for n in NOISE_PROFILES):
+                cells.append(NO_GOAL if spec_of[label].needs_goal and pf.goal_input is False else "-")
+                continue
             cells.append(" / ".join(_pct(by[(label, n)].result.success_rate) if (label, n) in by else "-"
                                     for n in NOISE_PROFILES))
         lines.append(_line(cells))
@@ -229,9 +273,14 @@ def check_statement(flights: Sequence[PolicyFlights]) -> str:
 
 # --------------------------------------------------------------------------- figures
 
+def _slug(text: str) -> str:
+    """``text`` as a file-name stem: runs of other characters than letters and digits become one "_"."""
+    return re.sub(r"[^0-9A-Za-z]+", "_", text).strip("_")
+
+
 def write_figures(pf: PolicyFlights, fig_dir: Path) -> list[tuple[str, Path]]:
-    """Top views (coloured by time) of ``pf``'s noise-free flights: unknown (its first success, else episode 0)
-    and the first test course of each difficulty. Returns (caption, png) per figure."""
+    """Top views (coloured by time) of ``pf``'s noise-free flights: each unknown row (its first success, else
+    episode 0) and the first test course of each difficulty. Returns (caption, png) per figure."""
     from ...eval.trajectory_plots import plot_top_view
     from ...world.course_yaml import load_course
     from ...world.procgen import generate_course
@@ -250,12 +299,18 @@ def write_figures(pf: PolicyFlights, fig_dir: Path) -> list[tuple[str, Path]]:
             continue
         rec = r.records[k]
         what = f"{_outcome(rec)} after {rec.length} steps, {rec.path_length_m:.1f} m flown"
-        stem = "".join(c if c.isalnum() else "_" for c in f"{course.name}")
+        ep = r.result.per_episode[k]
+        if "waypoint_count" in ep:
+            what += f", {ep['waypoints_reached']} of {ep['waypoint_count']} waypoints reached"
+        # Rows that set the waypoints share a course with others: their label tells their figures apart.
+        stem = _slug(r.spec.label) if r.spec.sets_waypoints else "".join(c if c.isalnum() else "_"
+                                                                         for c in f"{course.name}")
+        name = r.spec.label if r.spec.sets_waypoints else course.name
         png = plot_top_view(course, [(f"{pf.name} policy, episode {k}: {what}", rec.path_world_m)],
                             fig_dir / f"generalisation_{pf.name}_{stem}_top.png", "time",
-                            title=f"{course.name}: {pf.name} policy (noise off)")
-        label = (f"test course {course.name} (generator seed {r.result.per_episode[k]['course_seed']}, "
-                 f"difficulty {r.spec.difficulty:g})" if r.spec.procgen else f"{course.name}, episode seed {k}")
+                            title=f"{name}: {pf.name} policy (noise off)")
+        label = (f"test course {course.name} (generator seed {ep['course_seed']}, "
+                 f"difficulty {r.spec.difficulty:g})" if r.spec.procgen else f"{name}, episode seed {k}")
         out.append((f"{label}: {what}", png))
     return out
 
@@ -273,14 +328,27 @@ def section_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpe
     rows = []
     for s in specs:
         if s.procgen:
-            rows.append(f"{s.label}: {s.episodes} generated test courses at difficulty {s.difficulty:.1f}, one "
-                        f"episode each (generator seeds {s.seed_base}..{s.seed_base + s.episodes - 1})")
+            row = (f"{s.label}: {s.episodes} generated test courses at difficulty {s.difficulty:.1f}, one "
+                   f"episode each (generator seeds {s.seed_base}..{s.seed_base + s.episodes - 1})")
         else:
-            rows.append(f"{s.label}: {s.episodes} episodes on the `{s.course}` course (seeds 0..{s.episodes - 1})")
+            row = f"{s.label}: {s.episodes} episodes on the `{s.course}` course (seeds 0..{s.episodes - 1})"
+        if s.final_goal_only:
+            row += "; goal-conditioned policies only, the goal centre their only waypoint"
+        elif s.waypoint_spacing_m is not None:
+            row += (f"; goal-conditioned policies only, waypoints every {s.waypoint_spacing_m:g} m of the route "
+                    "ending at the goal centre")
+        elif s.needs_goal:
+            row += "; goal-conditioned policies only"
+        elif s.goal_input is False:
+            row += "; goal-blind policies only (a goal-conditioned one flies this course in its waypoint rows)"
+        rows.append(row)
     lines = [header, "",
              "Every shipped policy flown from the course start (start mode D) with deterministic actions (the "
              "policy mean), in its own env config. Test-course generator seeds start at TEST_SEED_BASE = "
-             f"{TEST_SEED_BASE:,}; training streams only use seeds below it. Rows:", ""]
+             f"{TEST_SEED_BASE:,}; training streams only use seeds below it. A goal-conditioned policy (the "
+             "navigator) is given the body-frame unit vector and distance to its next waypoint; unless a row says "
+             "otherwise its waypoints are its course's route resampled at the spacing of its own training config, "
+             "ending at the goal centre. Rows:", ""]
     lines += [f"- {r}" for r in rows]
     lines += ["", "Each row is flown twice: camera noise off, and the Kinect-like profile (disparity quantisation "
               f"f b = {k.disparity_fb_px_m:g} px m, {100 * k.depth_dropout_prob:g}% depth dropout, RGB noise "
@@ -291,27 +359,42 @@ def section_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpe
             zs = {True: "unknown is zero-shot", False: "**not zero-shot on unknown**",
                   None: "zero-shot on unknown not recorded"}[pf.zero_shot]
             took = f"{pf.wall_s:.0f} s" if pf.wall_s < 120 else f"{pf.wall_s / 60:.0f} min"
-            lines.append(f"- {pf.name}: flown from `{pf.path.name}`; trained on {pf.trained_on} ({zs}); its rows "
-                         f"took {took} to fly")
+            goal = {True: "goal-conditioned", False: "goal-blind", None: "goal input unknown"}[pf.goal_input]
+            lines.append(f"- {pf.name}: flown from `{pf.path.name}`; trained on {pf.trained_on} ({zs}); {goal}; "
+                         f"its rows took {took} to fly")
         else:
             lines.append(f"- {pf.name}: **not shipped yet** (no `{pf.name}.onnx` or `{pf.name}.pt` in "
                          f"`{policy_dir_label}`); its rows, targets and trajectories are absent below")
-    lines += ["", "Success from the start (noise off / Kinect-like):", "", summary_markdown(flights),
-              detail_markdown(flights, policy_dir_label)]
-    general = next((pf for pf in flights if pf.name == GENERAL and pf.shipped), None)
+    lines += ["", "Success from the start (noise off / Kinect-like; "
+              f"{NO_GOAL}: the row gives the policy waypoints and it has no goal input):", "",
+              summary_markdown(flights, specs), detail_markdown(flights, policy_dir_label)]
+    shipped = {pf.name: pf for pf in flights if pf.shipped}
+    general = shipped.get(GENERAL)
     if general is not None:
-        cells = [target_cells(general, r) for r in general.rows]
-        assessed = [m for t, m in cells if m != "-"]
-        lines += [f"{assessed.count('met')} of {len(assessed)} general-policy targets met (issue 14: unknown >= 50%, "
+        lines += [f"{_met_count(general)} general-policy targets met (issue 14: unknown >= 50%, "
                   "test courses >= 80% at difficulty 0.5 and >= 60% at 1.0, static >= 90%, dynamic >= 80%; under the "
                   f"Kinect-like noise at least {NOISE_KEEP:g} x the noise-free rate).", ""]
+    navigator = shipped.get(NAVIGATOR)
+    if navigator is not None:
+        lines += [f"{_met_count(navigator)} navigator targets met (issue 17, noise off: test courses >= 95% at "
+                  f"difficulty 0.5 and >= 85% at 1.0, {UNKNOWN_WAYPOINTS} >= 90%, static >= 95%, dynamic >= 90%; "
+                  f"the `{UNKNOWN_FINAL_GOAL}` row and the Kinect-like rows are reported without a target).", ""]
     lines += [check_statement(flights), "", "Where failed episodes ended (fixed courses: arc length along the route; "
               "test courses: the module the drone was in and how much of the route it had flown):", "",
               failures_markdown(flights)]
-    lines += ["### Trajectories of the general policy", ""]
-    if general is None:
-        lines += ["Not drawn: the general policy is not shipped yet.", ""]
-    else:
-        for caption, png in write_figures(general, fig_dir):
+    for name in FIGURE_POLICIES:
+        who = "the general policy" if name == GENERAL else f"the {name}"
+        lines += [f"### Trajectories of {who}", ""]
+        pf = shipped.get(name)
+        if pf is None:
+            lines += [f"Not drawn: {who} is not shipped yet.", ""]
+            continue
+        for caption, png in write_figures(pf, fig_dir):
             lines += [caption + ".", "", f"![{caption}]({png.relative_to(root).as_posix()})", ""]
     return lines
+
+
+def _met_count(pf: PolicyFlights) -> str:
+    """"3 of 10": the targets of ``pf``'s rows that are met, of those assessed."""
+    assessed = [m for _, m in (target_cells(pf, r) for r in pf.rows) if m != "-"]
+    return f"{assessed.count('met')} of {len(assessed)}"
