@@ -75,3 +75,54 @@ class Route:
             nearest = valid[np.argmin(np.abs(idx[:, None] - valid[None, :]), axis=1)]
             yaw_seg = yaw_seg[nearest]
         return yaw_seg[k]
+
+
+class RouteStack:
+    """The routes of B drones, each on its own course, projected in one vectorised call.
+
+    A vector env whose sub-envs fly different courses scores every step with each sub-env's route;
+    B calls of :meth:`Route.project_with_distance` cost ~0.1 ms of numpy overhead each. Here the
+    routes are padded to one segment count and projected together. Row i's result is bit-identical to
+    ``routes[i].project_with_distance(pos[i:i + 1])``: the same elementwise arithmetic and the same
+    3-term reductions over the last axis, and padding repeats a route's last segment, so a padded
+    segment only ever ties with the real one and ``argmin`` keeps the real (first) one.
+    """
+
+    def __init__(self, n: int):
+        self.n = int(n)
+        self.routes: list[Route | None] = [None] * self.n
+        self._cap = 0  # padded segment count (grows, never shrinks)
+
+    def set(self, i: int, route: Route) -> None:
+        """Drone ``i`` is scored against ``route`` from now on."""
+        self.routes[i] = route
+        if len(route._seg) > self._cap or self._cap == 0:
+            self._cap = len(route._seg)
+            b, c = self.n, self._cap
+            self._a, self._seg = np.zeros((b, c, 3)), np.zeros((b, c, 3))
+            self._seg_len, self._s0 = np.ones((b, c)), np.zeros((b, c))
+            for j in range(b):
+                if self.routes[j] is not None:
+                    self._fill(j)
+        else:
+            self._fill(i)
+
+    def _fill(self, i: int) -> None:
+        r, k = self.routes[i], len(self.routes[i]._seg)
+        for name in ("_a", "_seg", "_seg_len", "_s0"):
+            dst, src = getattr(self, name), getattr(r, name)
+            dst[i, :k] = src
+            dst[i, k:] = src[-1]  # padding repeats the last segment (see class doc)
+
+    def project_with_distance(self, pos_world_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(arc length (B,), distance to the route (B,)), metres, of each drone's position (B, 3) on its route."""
+        p = np.asarray(pos_world_m, dtype=np.float64).reshape(self.n, 3)
+        rel = p[:, None, :] - self._a  # (B, S, 3)
+        t = np.einsum("bsk,bsk->bs", rel, self._seg) / self._seg_len**2
+        t = np.clip(t, 0.0, 1.0)
+        closest = self._a + t[..., None] * self._seg
+        d2 = np.sum((p[:, None, :] - closest) ** 2, axis=2)
+        k = np.argmin(d2, axis=1)
+        rows = np.arange(self.n)
+        s = self._s0[rows, k] + t[rows, k] * self._seg_len[rows, k]
+        return s, np.sqrt(d2[rows, k])
