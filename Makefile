@@ -26,7 +26,7 @@ demo: $(STAMP_RT)
 
 test: $(STAMP)
 	bash scripts/install_ros.sh $(VENV)
-	OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=2 $(PY) -m pytest -q -x -p no:cacheprovider
+	OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=2 $(PY) -m pytest -q -x -p no:cacheprovider --durations=15
 
 report: $(STAMP_RT)
 	$(PY) -m scannav report --allow-missing
