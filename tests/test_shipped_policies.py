@@ -1,4 +1,4 @@
-"""The policies shipped in the package (issue 7): they load, fit their envs, and really fly.
+"""The policies shipped in the package (issues 7, 14, 17): they load, fit their envs, and really fly.
 
 These test the shipped weights themselves, so a retrained or damaged file that
 no longer navigates fails here, not in a user's demo.
@@ -10,16 +10,30 @@ import numpy as np
 import pytest
 
 from scannav.agent.inference import load_policy
+from scannav.env.procgen_env import TEST_SEED_BASE
+from scannav.eval.episodes import fly_episode
 from scannav.eval.evaluate import evaluate, make_eval_env, policy_env_config
 from scannav.policies import NAMES, shipped_policy_path
 from scannav.reproduce.ship import MAX_POLICY_BYTES
-
+from scannav.world.procgen import generate_course
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
+TRAINED_ON = {"static": "static", "dynamic": "dynamic", "general": "procgen", "navigator": "procgen"}
+"""The ``course`` of each shipped policy's run config."""
+GOAL_INPUT = {"static": False, "dynamic": False, "general": False, "navigator": True}
+"""Whether the policy reads the goal vector (issue 17); the paper's inputs are RGB-D only."""
+
+
+def _home_env(name, cfg):
+    """The env a policy is checked against: its training course, or the first generated test course."""
+    if TRAINED_ON[name] == "procgen":
+        return make_eval_env(generate_course(TEST_SEED_BASE, 0.5), cfg)
+    return make_eval_env(name, cfg)
+
 
 def test_every_shipped_policy_has_a_flight_bar():
-    assert set(FLIGHT_BARS) == set(NAMES)
+    assert set(FLIGHT_BARS) == set(NAMES) <= set(TRAINED_ON)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -27,8 +41,9 @@ def test_shipped_policy_loads_in_both_formats(name):
     pt, onnx = shipped_policy_path(name, "pt"), shipped_policy_path(name, "onnx")
     assert pt.stat().st_size <= MAX_POLICY_BYTES and onnx.stat().st_size <= MAX_POLICY_BYTES
     pol, pol_onnx = load_policy(pt), load_policy(onnx)
-    assert pol.run_config["course"] == name and pol.spec.keys == ("rgb", "depth")
-    env = make_eval_env(name, policy_env_config(pol, None, None))
+    assert pol.run_config["course"] == TRAINED_ON[name] and pol.spec.keys == ("rgb", "depth")
+    assert pol.spec.has_goal == GOAL_INPUT[name] == pol_onnx.spec.has_goal
+    env = _home_env(name, policy_env_config(pol, None, None))
     pol.check_compatible(env.observation_space)
     obs, _ = env.reset(seed=0)
     batch = {k: v[None] for k, v in obs.items()}
@@ -36,26 +51,45 @@ def test_shipped_policy_loads_in_both_formats(name):
     assert pol.counters["global_step"] > 0
 
 
-FLIGHT_BARS = {"static": (10, 0.8), "dynamic": (20, 0.7)}
-"""(episodes from the course start, minimum success rate) per shipped policy. Static: issue 7's
-8 of 10 (it flies 10 of 10). Dynamic: 92 % in Table 1, but 16 of the first 20 seeds, so 20
-episodes and a bar of 14 leave a margin of two episodes for last-bit differences between CPUs
-(a flight is chaotic enough that one rounding difference can change its outcome).
+FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)]}
+"""Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
+"procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
+never trained on), one episode each.
 
-Measured on both CPUs (issue 13), seeds 0-99 in blocks of 20: Intel Xeon (AVX-512) static 20/20
-on seeds 0-19, dynamic 16/20 on seeds 0-19 and 92/100; AMD EPYC (AVX2) static 20/20, dynamic
-17 / 19 / 20 / 18 / 19 of 20 (93/100). The outcomes of single episodes differ between the CPUs but
-the rate does not: at 92-93 % a block of 20 falls below 14 with a binomial probability of about
-0.5 %, and no measured block came within two episodes of the bar."""
+Static: issue 7's 8 of 10 (it flies 10 of 10). Dynamic: 92 % in Table 1, but 16 of the first 20 seeds, so
+20 episodes and a bar of 14 leave a margin of two episodes for last-bit differences between CPUs (a flight
+is chaotic enough that one rounding difference can change its outcome).
+
+Measured on both CPUs (issue 13), seeds 0-99 in blocks of 20: Intel Xeon (AVX-512) static 20/20 on seeds
+0-19, dynamic 16/20 on seeds 0-19 and 92/100; AMD EPYC (AVX2) static 20/20, dynamic 17 / 19 / 20 / 18 / 19
+of 20 (93/100). The outcomes of single episodes differ between the CPUs but the rate does not: at 92-93 % a
+block of 20 falls below 14 with a binomial probability of about 0.5 %, and no measured block came within two
+episodes of the bar."""
+
+
+def _fly_row(pol, name, course, episodes):
+    cfg = policy_env_config(pol, None, None)
+    fn = pol.policy_fn()
+    if course != "procgen":
+        env = make_eval_env(course, cfg)
+        result, _ = evaluate(env, fn, episodes=episodes, seed=0, controller=name)
+        return result.success_rate, [e["success"] and e["crash"] for e in result.per_episode]
+    wins, contact = 0, []
+    for k in range(episodes):
+        env = make_eval_env(generate_course(TEST_SEED_BASE + k, 0.5), cfg)
+        rec = fly_episode(env, fn, seed=k)
+        wins += rec.success
+        contact.append(rec.success and rec.crash)
+        env.close()
+    return wins / episodes, contact
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_shipped_policy_flies_its_course(name):
-    """Issue 7: a short evaluation from the course start really navigates, and no success includes a
-    ground-truth collision."""
-    episodes, bar = FLIGHT_BARS[name]
+def test_shipped_policy_flies_its_courses(name):
+    """A short evaluation from the course start really navigates, and no success includes a ground-truth
+    collision (issues 7, 14, 17)."""
     pol = load_policy(shipped_policy_path(name))
-    env = make_eval_env(name, policy_env_config(pol, None, None))
-    result, _ = evaluate(env, pol.policy_fn(), episodes=episodes, seed=0, controller=name)
-    assert result.success_rate >= bar, f"shipped {name} policy: {result.success_rate:.0%} success from the start"
-    assert not any(e["success"] and e["crash"] for e in result.per_episode)
+    for course, episodes, bar in FLIGHT_BARS[name]:
+        rate, contact = _fly_row(pol, name, course, episodes)
+        assert rate >= bar, f"shipped {name} policy on {course}: {rate:.0%} success from the start (bar {bar:.0%})"
+        assert not any(contact), f"shipped {name} policy on {course}: a success with ground-truth contact"
