@@ -51,7 +51,9 @@ def test_shipped_policy_loads_in_both_formats(name):
     assert pol.counters["global_step"] > 0
 
 
-FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)]}
+FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
+               "general": [("procgen", 40, 0.05)],
+               "navigator": [("procgen", 40, 0.175)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
 never trained on), one episode each.
@@ -64,7 +66,18 @@ Measured on both CPUs (issue 13), seeds 0-99 in blocks of 20: Intel Xeon (AVX-51
 0-19, dynamic 16/20 on seeds 0-19 and 92/100; AMD EPYC (AVX2) static 20/20, dynamic 17 / 19 / 20 / 18 / 19
 of 20 (93/100). The outcomes of single episodes differ between the CPUs but the rate does not: at 92-93 % a
 block of 20 falls below 14 with a binomial probability of about 0.5 %, and no measured block came within two
-episodes of the bar."""
+episodes of the bar.
+
+General and navigator are early snapshots (issues 14 and 17 stay open: their targets are far off), and
+their bars are regression bars, not the issues' targets: an untrained or broken policy scores 0 on every row.
+Measured 2026-12-18 on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
+MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10:
+general on test courses 3 / 0 / 3 / 1 (7/40), other kernels 3 / 0 / 2 / 1 (6/40): the bar of 2/40 fails
+for a policy that flies at 15-17.5 % with a binomial probability of about 0.5 %. General on static 0/20
+and dynamic 0/20, so it has no static row (issue 14 asks for 8 of 10). Navigator on test courses
+5 / 2 / 4 / 4 (15/40), other kernels 5 / 2 / 3 / 4 (14/40): bar 7/40 (about 0.5 %). Navigator on static
+11/20, but 6/20 with the other kernels: too CPU-dependent for a bar yet, so no static row either;
+dynamic 0/20."""
 
 
 def _fly_row(pol, name, course, episodes):

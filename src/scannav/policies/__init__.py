@@ -15,8 +15,11 @@ from pathlib import Path
 
 POLICY_DIR = Path(__file__).parent
 """Folder holding the shipped files."""
-NAMES = ("static", "dynamic")
-"""Shipped policies: one trained on each of the paper's training courses."""
+NAMES = ("static", "dynamic", "general", "navigator")
+"""Shipped policies: one trained on each of the paper's training courses (static, dynamic); the generalist
+trained on generated courses (general, issue 14; RGB-D only, as the paper); the goal-conditioned navigator
+(navigator, issue 17; RGB-D plus the goal vector). General and navigator are early, still-training snapshots:
+their measured rates are in reports/logs/<name>/summary.json and tests/test_shipped_policies.py."""
 FORMATS = ("pt", "onnx")
 
 
