@@ -75,8 +75,8 @@ MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available)
 general on test courses 3 / 0 / 3 / 1 (7/40), other kernels 3 / 0 / 2 / 1 (6/40): the bar of 2/40 fails
 for a policy that flies at 15-17.5 % with a binomial probability of about 0.5 %. General on static 0/20
 and dynamic 0/20, so it has no static row (issue 14 asks for 8 of 10). Navigator on test courses
-5 / 2 / 4 / 4 (15/40), other kernels 5 / 2 / 3 / 4 (14/40): bar 7/40 (about 0.5 %). Navigator on static
-11/20, but 6/20 with the other kernels: too CPU-dependent for a bar yet, so no static row either;
+6 / 5 / 4 / 3 (18/40), other kernels 5 / 4 / 4 / 4 (17/40): bar 7/40 (below 0.1 %). Navigator on static
+5/20, 3/20 with the other kernels: too low and too CPU-dependent for a bar yet, so no static row either;
 dynamic 0/20."""
 
 
