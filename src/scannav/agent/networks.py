@@ -34,7 +34,7 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
-from ..env.goal import GOAL_DIM, GOAL_KEY  # numpy only
+from ..env.goal import GOAL_DIM, GOAL_KEY, goal_box_clip_m  # numpy only
 from .config import NetworkConfig
 
 OBS_KEYS = ("rgb", "depth")
@@ -88,7 +88,7 @@ class ObsPreprocessor(nn.Module):
         self.goal_dim = 0
         """Entries of the goal vector the networks read (0: no goal, the paper's networks)."""
         if GOAL_KEY in observation_space.spaces:
-            goal_max_m = _goal_clip_m(observation_space.spaces[GOAL_KEY])
+            goal_max_m = goal_box_clip_m(observation_space.spaces[GOAL_KEY])
             # Registered only with a goal, so that the paper's networks keep exactly their state_dict keys.
             # (1, 1, 1, 1 / D): the unit vector as it is, the distance over its clip D.
             self.register_buffer("goal_scale", torch.tensor([1.0, 1.0, 1.0, 1.0 / goal_max_m], dtype=torch.float32))
@@ -123,19 +123,6 @@ class ObsPreprocessor(nn.Module):
                 x = torch.clamp(x * self.depth_scale, 0.0, 1.0)
             parts.append(x.permute(0, 3, 1, 2))
         return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
-
-
-def _goal_clip_m(box: spaces.Space) -> float:
-    """The distance clip D (m) of a ``goal`` Box, its ``high[3]``; ValueError for anything but a (4,) Box with a
-    finite positive D. (The torch-free twin for specs is :func:`scannav.agent.obs_spec.goal_max_distance_of`.)"""
-    if not isinstance(box, spaces.Box) or box.shape != (GOAL_DIM,):
-        raise ValueError(f"observation_space['goal'] must be a Box of shape ({GOAL_DIM},) (unit vector to the "
-                         f"target in the body frame + distance, m), got {box}")
-    d = float(box.high[GOAL_DIM - 1])
-    if not (math.isfinite(d) and d > 0):
-        raise ValueError(f"observation_space['goal'].high[3] must be the finite positive distance clip in metres, "
-                         f"got {d}")
-    return d
 
 
 class ResidualBlock(nn.Module):

@@ -21,7 +21,7 @@ from typing import Any, NoReturn
 import numpy as np
 from gymnasium import spaces
 
-from ..env.goal import GOAL_DIM, GOAL_KEY, goal_space_bounds  # numpy only
+from ..env.goal import GOAL_DIM, GOAL_KEY, goal_box_clip_m, goal_space_bounds  # numpy only
 from .config import NetworkConfig
 
 OBS_KEYS = ("rgb", "depth")
@@ -121,16 +121,7 @@ def describe_observation_space(observation_space: spaces.Dict) -> dict[str, Any]
 def goal_max_distance_of(observation_space: spaces.Dict) -> float | None:
     """The distance clip (m) of the space's ``goal`` Box, None without one (ValueError for a malformed one)."""
     box = observation_space.spaces.get(GOAL_KEY)
-    if box is None:
-        return None
-    if not isinstance(box, spaces.Box) or box.shape != (GOAL_DIM,):
-        raise ValueError(f"observation_space['goal'] must be a Box of shape ({GOAL_DIM},) (unit vector to the "
-                         f"target in the body frame + distance, m), got {box}")
-    d = float(box.high[GOAL_DIM - 1])
-    if not (math.isfinite(d) and d > 0):
-        raise ValueError(f"observation_space['goal'].high[3] must be the finite positive distance clip in metres, "
-                         f"got {d}")
-    return d
+    return None if box is None else goal_box_clip_m(box)
 
 
 def spec_from_space(observation_space: spaces.Dict, network: NetworkConfig | None = None) -> ObsSpec:

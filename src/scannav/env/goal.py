@@ -21,9 +21,11 @@ node share it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from gymnasium import spaces
 
 GOAL_KEY = "goal"
 """Observation key of the goal vector."""
@@ -111,6 +113,19 @@ def goal_space_bounds(max_distance_m: float) -> tuple[np.ndarray, np.ndarray]:
     low = np.array([-1.0, -1.0, -1.0, 0.0], dtype=np.float32)
     high = np.array([1.0, 1.0, 1.0, max_distance_m], dtype=np.float32)
     return low, high
+
+
+def goal_box_clip_m(box: spaces.Space) -> float:
+    """The distance clip D (m) of a ``goal`` Box, its ``high[3]``; ValueError for anything but a (4,) Box with a
+    finite positive D (shared by the policy specs and the networks' goal normalisation)."""
+    if not isinstance(box, spaces.Box) or box.shape != (GOAL_DIM,):
+        raise ValueError(f"observation_space['goal'] must be a Box of shape ({GOAL_DIM},) (unit vector to the "
+                         f"target in the body frame + distance, m), got {box}")
+    d = float(box.high[GOAL_DIM - 1])
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"observation_space['goal'].high[3] must be the finite positive distance clip in metres, "
+                         f"got {d}")
+    return d
 
 
 def route_arclength_m(route_m: np.ndarray) -> np.ndarray:
