@@ -238,6 +238,28 @@ def test_curriculum_moves_the_difficulty_by_success_rate():
     assert 0.45 <= s.difficulty <= 0.55
 
 
+def test_curriculum_ignores_episodes_on_fixed_mix_courses():
+    """A fixed course in the mix (static, dynamic) says nothing about the generated courses' difficulty."""
+    cfg = ProcgenEnvConfig(pool_size=2, curriculum=True, curriculum_window=10, difficulty=0.5,
+                           mix_courses=("tiny",), mix_prob=0.5)
+    s = CourseStream(cfg)
+    for _ in range(30):  # failures on the fixed course: no step down
+        s.episode_done(False, set(), ("fixed", "tiny"))
+    assert s.difficulty == pytest.approx(0.5) and len(s.recent) == 0
+    for _ in range(10):  # successes on generated courses: one step up
+        s.episode_done(True, set(), s.pool[0])
+    assert s.difficulty == pytest.approx(0.55)
+
+
+def test_procgen_vector_env_difficulty_is_logged_by_the_trainer():
+    """``charts/difficulty`` comes from the env's curriculum, through the collector's metrics."""
+    from scannav.agent.rollout import RolloutCollector
+    env = ProcgenVectorEnv(2, EnvConfig(obs_mode="depth"), ProcgenEnvConfig(pool_size=2, difficulty=0.35))
+    assert RolloutCollector(env, ("collision",), 0.99, False).metrics() == {"charts/difficulty": 0.35}
+    env.task.stream.difficulty = 0.4
+    assert RolloutCollector(env, ("collision",), 0.99, False).metrics() == {"charts/difficulty": 0.4}
+
+
 def test_training_course_seeds_never_reach_the_test_seeds():
     s = CourseStream(ProcgenEnvConfig(seed=9, pool_size=8))
     assert all(spec[1] < TEST_SEED_BASE for spec in s.pool)

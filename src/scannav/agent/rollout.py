@@ -173,6 +173,11 @@ class RolloutCollector:
         self.global_step = 0
         self.acc = _EpisodeAcc.zeros(self.num_envs, len(self.reward_terms))
 
+    def metrics(self) -> dict[str, float]:
+        """TensorBoard scalars of the env itself: ``charts/difficulty`` for a procgen env with a curriculum."""
+        d = getattr(self.envs, "difficulty", None)
+        return {} if d is None else {"charts/difficulty": float(d)}
+
     def reset(self, seed: int | None) -> None:
         """Reset all envs (seeded) and discard the episode sums."""
         obs, info = self.envs.reset(seed=seed)

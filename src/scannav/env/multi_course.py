@@ -192,7 +192,7 @@ class MultiCourseTask:
 
     def end_episode(self, i: int) -> None:
         self.tasks[i].end_episode(0)
-        self.stream.episode_done(bool(self._last_success[i]), set(self.specs))
+        self.stream.episode_done(bool(self._last_success[i]), set(self.specs), self.specs[i])
         for spec in [k for k in self._kits if k not in self.stream._cache]:
             del self._kits[spec]
 

@@ -86,6 +86,11 @@ class ProcgenVectorEnv(ScanNavVectorEnv):
                          "waypoint list cannot apply; the default list follows each course's route")
 
     @property
+    def difficulty(self) -> float:
+        """The curriculum's current difficulty of new generated courses (logged as ``charts/difficulty``)."""
+        return self.task.difficulty
+
+    @property
     def course(self) -> Course:  # type: ignore[override]
         """Sub-env 0's current course (each sub-env has its own: ``task.courses``)."""
         return self.task.courses[0]
@@ -154,5 +159,5 @@ class ProcgenEnv(gym.Env):
             raise RuntimeError("ProcgenEnv.step before reset")
         obs, r, term, trunc, info = self.inner.step(action)
         if term or trunc:
-            self.stream.episode_done(bool(info["success"]), {self._spec})
+            self.stream.episode_done(bool(info["success"]), {self._spec}, self._spec)
         return obs, r, term, trunc, info

@@ -51,7 +51,8 @@ class ProcgenEnvConfig:
     mix_prob: float = 0.0
     """Share of episodes that fly one of ``mix_courses``."""
     curriculum: bool = False
-    """Move the difficulty of new courses by success rate."""
+    """Move the difficulty of new courses by the success rate of episodes on generated courses (episodes on
+    ``mix_courses`` do not count: their success says nothing about the generated courses' difficulty)."""
     curriculum_window: int = 200
     """Episodes the success rate is measured over (the difficulty changes at most once per window)."""
     curriculum_up: float = 0.7
@@ -155,11 +156,15 @@ class CourseStream:
             return self._new_spec()
         return self.pool[int(self.rng.integers(len(self.pool)))]
 
-    def episode_done(self, success: bool, in_use: set) -> None:
-        """Count a finished episode: the pool refresh and the curriculum; drop cached courses not in use."""
+    def episode_done(self, success: bool, in_use: set, spec: tuple | None = None) -> None:
+        """Count a finished episode on the course ``spec`` (None: a generated one): the pool refresh and the
+        curriculum; drop cached courses not in use."""
         cfg = self.cfg
         self.finished += 1
-        if cfg.curriculum:
+        # Only generated courses move the curriculum: a hard fixed course in the mix (the static course's
+        # pipe) would otherwise drag the success rate under curriculum_down and the difficulty to 0 (seen in
+        # the first general run: its stream ended at difficulty 0.0 after 1M steps, reports/notes.md).
+        if cfg.curriculum and (spec is None or spec[0] == "gen"):
             self.recent.append(bool(success))
             self.since_change += 1
             if self.since_change >= cfg.curriculum_window and len(self.recent) == cfg.curriculum_window:
