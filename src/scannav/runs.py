@@ -259,17 +259,40 @@ class EpisodeLog:
         ever complete when they end in a newline (every row is written with one). Returns the number
         of rows kept.
         """
-        with open(self.path, newline="") as f:
-            text = f.read()
-        lines = text.split("\n")
-        lines.pop()  # "" after the last newline, or the torn (unterminated) last line
-        rows = list(csv.reader(lines))
+        # Streamed line by line into a temp file, then os.replace: reading the whole file into lists of
+        # rows (the first version) made a transient allocation that grows with the run (tens of MB after
+        # 10^4 episodes) on every resume, and glibc kept the pages: the 60-min soak's RSS crept up with
+        # its resumes. A file that needs no change is left untouched.
         width = len(self.columns)
-        kept = [rows[0]] + [r for r in rows[1:] if len(r) == width and int(r[0]) <= global_step]
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerows(kept)
-        atomic_write_bytes(self.path, buf.getvalue().encode())
-        return len(kept) - 1
+        tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
+        kept = dropped = 0
+        try:
+            with open(self.path, newline="") as src, open(tmp, "w", newline="") as dst:
+                header = src.readline()
+                dst.write(header if header.endswith("\n") else header + "\n")
+                changed = not header.endswith("\n")
+                for line in src:
+                    if not line.endswith("\n"):  # torn (unterminated) last line
+                        changed = True
+                        break
+                    row = next(csv.reader([line[:-1]]), [])
+                    if len(row) == width and int(row[0]) <= global_step:
+                        dst.write(line)
+                        kept += 1
+                    else:
+                        dropped += 1
+                changed = changed or dropped > 0
+                if changed:
+                    dst.flush()
+                    os.fsync(dst.fileno())
+            if changed:
+                os.replace(tmp, self.path)
+            else:
+                tmp.unlink()
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return kept
 
     def append(self, rows: Iterable[Mapping[str, Any]]) -> None:
         """Append rows given as dicts keyed by column name."""
