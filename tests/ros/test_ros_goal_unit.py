@@ -13,6 +13,7 @@ from types import SimpleNamespace as NS
 
 import numpy as np
 import pytest
+import torch
 
 from scannav.config import CameraConfig
 from scannav.env.goal import GoalConfig, goal_observation
@@ -391,8 +392,61 @@ def test_exported_navigator_is_served_with_the_goal_vector(navigator_export):
     np.testing.assert_allclose(cmd.action, np.clip(pol.act(seen[0]), -1, 1), atol=1e-6)
 
 
-def test_online_learning_refuses_a_navigator(navigator_export, tmp_path):
+def test_online_learning_trains_a_navigator_toward_its_commanded_goal(navigator_export, tmp_path):
+    """``--learn`` on a navigator, through a real PolicyCore: every transition holds the goal vector, the
+    motivation is the decrease of the path still to fly (distance to the decision's target plus the list
+    after it, hand-computed), the node's "goal reached" hold ends the episode with the goal reward, a new
+    path cuts the step in flight, and the PPO update runs on the goal-conditioned batch and checkpoints."""
+    from scannav.agent.inference import load_policy as load_torch_policy
+    from scannav.env.rewards import RewardConfig
+    from scannav.ros.online.config import LearnerConfig
     from scannav.ros.online.learner import learner_from_path
 
-    with pytest.raises(ValueError, match="does not train goal-conditioned"):
-        learner_from_path(navigator_export[0], tmp_path / "online")
+    ckpt, _ = navigator_export
+    learner = learner_from_path(ckpt, tmp_path / "online", LearnerConfig(horizon_steps=3, max_step_gap_s=5.0),
+                                image_hw=(16, 16))
+    core = PolicyCore(learner.policy, CoreConfig(rate_hz=2.0, detect=True, goal_reach_radius_m=1.0))
+    learner.attach(core)
+    f = Feeder()
+
+    def tick(t, pos):
+        f.move_to(pos)
+        cmd = f.tick(core, t)
+        if cmd is not None and cmd.mode == HOLD:
+            learner.on_command(t, cmd)  # what the node's command listener does
+        return cmd
+
+    m = RewardConfig().motivation_per_m
+    before = {k: v.clone() for k, v in learner.model.state_dict().items()}
+    core.goal.set_waypoints(np.array([[3.0, 0.0, 1.5], [3.0, 4.0, 1.5]]), "path")
+    assert tick(0.0, [0.0, 0.0, 1.5]).mode == FLY  # to fly: 3 + 4 = 7 m
+    assert tick(0.5, [1.0, 0.0, 1.5]).mode == FLY  # 2 + 4 = 6 m
+    assert tick(1.0, [2.5, 0.5, 1.5]).mode == FLY  # 0.71 m from the first waypoint: the target advances
+    hold = tick(1.5, [3.0, 3.5, 1.5])  # 0.5 m from the last one
+    assert hold.mode == HOLD and hold.reason == "goal reached"
+    learner.process_queued()
+    trs = learner.transitions
+    assert len(trs) == 3
+    d2 = math.hypot(0.5, 0.5)  # (2.5, 0.5) to the first waypoint
+    d3 = math.hypot(0.5, 3.5)  # (2.5, 0.5) to the last
+    want = [m * 1.0, m * (6.0 - (d2 + 4.0)), m * (d3 - 0.5)]  # the third step is measured to the new target
+    assert [tr.terms["motivation"] for tr in trs] == pytest.approx(want, abs=1e-9)
+    assert [tr.terms["goal"] for tr in trs] == [0.0, 0.0, RewardConfig().goal]
+    assert [tr.terminated for tr in trs] == [False, False, True]
+    np.testing.assert_allclose(trs[0].obs["goal"], [1.0, 0.0, 0.0, 3.0], atol=1e-6)
+    np.testing.assert_allclose(trs[2].obs["goal"], [0.5 / d3, 3.5 / d3, 0.0, d3], atol=1e-6)  # yaw 0: body = world
+    (ep,) = learner.episodes
+    assert ep["success"] and ep["length"] == 3
+    # A new path while a step is in flight: that step's reward would compare two targets, so it is cut.
+    core.goal.set_waypoints(np.array([[10.0, 0.0, 1.5]]), "goal")
+    assert tick(2.0, [3.0, 3.5, 1.5]).mode == FLY
+    core.goal.set_waypoints(np.array([[3.0, 10.0, 1.5]]), "goal")
+    assert tick(2.5, [3.5, 3.5, 1.5]).mode == FLY
+    learner.process_queued()  # the batch of 3 was full: this step event ran the update
+    assert learner.n_cut == 1 and len(learner.updates) == 1 and learner.transitions == []
+    assert any(not torch.equal(before[k], v) for k, v in learner.model.state_dict().items())
+    learner.close()
+    from scannav import runs
+
+    pol = load_torch_policy(runs.list_checkpoints(learner.run_dir)[-1])  # the learner's own checkpoint
+    assert pol.spec.has_goal and pol.spec.goal_max_distance_m == 7.0

@@ -110,7 +110,11 @@ class ObsSpec:
 
 def describe_observation_space(observation_space: spaces.Dict) -> dict[str, Any]:
     """JSON-able description for ``run_config["observation_space"]`` (read back exactly by :func:`load_policy`)."""
-    spec = spec_from_space(observation_space)
+    return describe_spec(spec_from_space(observation_space))
+
+
+def describe_spec(spec: ObsSpec) -> dict[str, Any]:
+    """The ``run_config["observation_space"]`` entry of an :class:`ObsSpec` (see :func:`describe_observation_space`)."""
     out: dict[str, Any] = {"keys": list(spec.keys), "height_px": spec.height_px, "width_px": spec.width_px,
                            "max_range_m": spec.max_range_m}
     if spec.has_goal:  # only then: a goal-blind run's description stays what older scannav wrote

@@ -112,6 +112,9 @@ class GoalStatus:
     """Which topic gave the list: ``goal`` or ``path`` (empty before any)."""
     received: int = 0
     """Goal/path messages accepted so far."""
+    remaining_m: float = 0.0
+    """Length of the list's polyline from the current target to its last waypoint, metres (0 at the last):
+    with ``distance_m`` the path still to fly, the potential of the online motivation reward."""
 
     @property
     def has_target(self) -> bool:
@@ -218,8 +221,10 @@ class GoalInput:
         if self._state in (NONE, CLEARED):
             return GoalStatus(self._state, 0, 0, None, math.nan, self._source, self._received)
         w = self._tracker.waypoints[0]
-        return GoalStatus(self._state, int(self._tracker.index[0]), len(w), w[self._tracker.index[0]].copy(),
-                          self._distance, self._source, self._received)
+        i = int(self._tracker.index[0])
+        remaining = float(np.linalg.norm(np.diff(w[i:], axis=0), axis=1).sum()) if i + 1 < len(w) else 0.0
+        return GoalStatus(self._state, i, len(w), w[i].copy(), self._distance, self._source, self._received,
+                          remaining)
 
     def observation(self, pos_world_m: np.ndarray, rot_world_body: np.ndarray,
                     target_world_m: np.ndarray) -> np.ndarray:

@@ -4,7 +4,10 @@ It needs no ROS: it hooks into :attr:`scannav.ros.core.PolicyCore.listeners`
 (flown steps) and, through the node, sees holds (:meth:`OnlineLearner.on_command`).
 
 * **Episodes.** An onboard collision (or the goal) ends the episode
-  (``terminated``); the next flown step starts a new one. A hold because of a
+  (``terminated``); the next flown step starts a new one. A navigator's goal is
+  its commanded target list: the node's "goal reached" hold ends the episode
+  with the goal reward, and a new goal or path message cuts the step in flight
+  (its reward would compare two different targets). A hold because of a
   collision (``--hold-on-collision``) ends it the same way; any other hold, a
   dropped event or a step gap longer than ``max_step_gap_s`` drops the step
   whose outcome was not seen, and GAE bootstraps across the cut (truncation).
@@ -49,6 +52,7 @@ from scannav.agent.ppo import UpdateStats, ppo_update
 from scannav.env import rewards as R
 
 from ..core import HOLD, Command, StepRecord
+from ..goal_input import HOLD_REASONS, REACHED, GoalStatus
 from ..safety import Pose
 from .acting import Sample, SamplingPolicy
 from .batch import Transition, build_batch
@@ -85,6 +89,8 @@ class _Pending:
     pose: Pose
     sample: Sample
     time_s: float
+    target: GoalStatus | None = None
+    """A navigator's target at the decision (None without a goal input)."""
 
 
 # ------------------------------------------------------------------------------------------ learner
@@ -187,7 +193,8 @@ class OnlineLearner:
         obs = {k: np.array(v, copy=True) for k, v in record.obs.items()}
         det = record.command.detection
         self.n_enqueued_steps += 1
-        self._put(("step", record.time_s, obs, record.pose, sample, bool(det is not None and det.collision)))
+        self._put(("step", record.time_s, obs, record.pose, sample, bool(det is not None and det.collision),
+                   record.command.goal))
 
     def on_command(self, now_s: float, cmd: Command) -> None:
         """Node command listener: holds end or cut the step in flight (flown commands come via :meth:`on_step`)."""
@@ -236,19 +243,24 @@ class OnlineLearner:
             reason, pos = ev[3], ev[4]
             if self._pending is not None and reason.startswith(COLLISION_HOLD_PREFIX):
                 self._outcome(pos, True, None)  # the hold replaced the next step: it ends the episode
+            elif self._pending is not None and self._pending.target is not None and reason == HOLD_REASONS[REACHED]:
+                self._outcome(pos, False, None, reached=True)  # the move reached the last waypoint
             else:
                 self._cut()
             return
-        _, _, _, obs, pose, sample, collision = ev
+        _, _, _, obs, pose, sample, collision, target = ev
         self.n_steps += 1
         if self._pending is not None and t - self._pending.time_s > self._max_gap_s:
             self._cut()
+        if (self._pending is not None and self._pending.target is not None
+                and (target is None or target.received != self._pending.target.received)):
+            self._cut()  # a new goal or path arrived: the step's reward would compare two targets
         if self._pending is not None:
             self._outcome(pose.pos_world_m, collision, obs)
         if self._new_episode:
             self.rewards.start_episode(pose)
             self._new_episode = False
-        self._pending = _Pending(obs, pose, sample, t) if sample is not None else None
+        self._pending = _Pending(obs, pose, sample, t, target) if sample is not None else None
         if len(self.transitions) >= self.cfg.horizon_steps:
             self._update()
 
@@ -257,11 +269,11 @@ class OnlineLearner:
             self._pending = None
             self.n_cut += 1
 
-    def _outcome(self, pos_now_m: np.ndarray, collision: bool, next_obs: dict | None) -> None:
+    def _outcome(self, pos_now_m: np.ndarray, collision: bool, next_obs: dict | None, reached: bool = False) -> None:
         p = self._pending
         assert p is not None
         self._pending = None
-        terms, terminated, goal = self.rewards.step(p.pose.pos_world_m, pos_now_m, collision)
+        terms, terminated, goal = self.rewards.step(p.pose.pos_world_m, pos_now_m, collision, p.target, reached)
         raw = R.compose(terms)
         ep = self._ep
         ep["ret"] += raw
@@ -393,9 +405,6 @@ def learner_from_path(policy_path: str | Path, run_dir: str | Path | None = None
                          "an ONNX export cannot be trained")
     ckpt = resolve_checkpoint(p)
     loaded = load_policy(ckpt)
-    if getattr(loaded, "has_goal", False) is True:
-        raise ValueError(f"--policy {p}: --learn does not train goal-conditioned (navigator) policies yet: the "
-                         "online batch and rewards know no goal; serve it without --learn")
     data = runs.load_checkpoint(ckpt)
     if run_dir is None:  # a checkpoint this learner wrote continues in its own folder
         own_run = ckpt.parent.name == "checkpoints" and "online" in (loaded.run_config or {})
@@ -415,8 +424,9 @@ def learner_from_path(policy_path: str | Path, run_dir: str | Path | None = None
     run_config = {**loaded.run_config,
                   "online": {"source": str(ckpt), "course": None if course is None else course.name}}
     if loaded.spec.height_px is not None:
-        run_config["observation_space"] = {"keys": list(loaded.spec.keys), "height_px": loaded.spec.height_px,
-                                           "width_px": loaded.spec.width_px, "max_range_m": loaded.spec.max_range_m}
+        from scannav.agent.obs_spec import describe_spec
+
+        run_config["observation_space"] = describe_spec(loaded.spec)  # a navigator's goal clip included
     learner = OnlineLearner(loaded.model, loaded.train_config or TrainConfig(), run_dir, cfg,
                             image_hw=loaded.image_hw, course=course, reward=reward, checkpoint=data,
                             run_config=run_config, log=log)

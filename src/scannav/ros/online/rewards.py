@@ -6,6 +6,14 @@ frame t+1; ``motivation`` from odometry: progress along the course route when
 a course is given, else the displacement along the episode's initial heading
 (horizontal unit vector of the yaw at the episode's first step); ``area`` and
 ``goal`` (on entering the goal box) only with a course.
+
+A navigator (a policy with a goal input) learns toward its commanded target
+instead: ``motivation`` is the decrease of the path still to fly, the distance
+to the current target plus the rest of the waypoint list after it (taken from
+the :class:`~scannav.ros.goal_input.GoalStatus` of the decision, so both ends of
+a step use the same target: potential-based, like the route potential in
+training), and ``goal`` pays when the node reports the last waypoint reached.
+The course's goal box is not used then: the commanded goal is the goal.
 """
 
 from __future__ import annotations
@@ -18,6 +26,11 @@ from scannav.env import rewards as R
 from scannav.world.route import Route
 
 from ..safety import Pose
+
+
+def path_to_fly_m(pos_world_m: np.ndarray, target) -> float:
+    """Distance from ``pos_world_m`` to the target of ``target`` (a GoalStatus) plus the list after it, metres."""
+    return float(np.linalg.norm(np.asarray(pos_world_m, dtype=np.float64) - target.target_world_m)) + target.remaining_m
 
 
 class OnboardReward:
@@ -50,11 +63,23 @@ class OnboardReward:
         self.heading = np.array([math.cos(pose.yaw_rad), math.sin(pose.yaw_rad), 0.0])
         self.best_area = self.area_index(pose.pos_world_m)
 
-    def step(self, pos_prev_m: np.ndarray, pos_now_m: np.ndarray,
-             collision: bool) -> tuple[dict[str, float], bool, bool]:
-        """Terms of a move from ``pos_prev_m`` to ``pos_now_m``; returns (terms, terminated, goal)."""
+    def step(self, pos_prev_m: np.ndarray, pos_now_m: np.ndarray, collision: bool, target=None,
+             reached: bool = False) -> tuple[dict[str, float], bool, bool]:
+        """Terms of a move from ``pos_prev_m`` to ``pos_now_m``; returns (terms, terminated, goal).
+
+        ``target``: a navigator's :class:`~scannav.ros.goal_input.GoalStatus` at the decision (None for a
+        policy without a goal input); ``reached``: the node reported its last waypoint reached after the move.
+        """
         terms = {t: 0.0 for t in R.TERMS}
         terms["collision"] = R.collision_reward(bool(collision), self.cfg)
+        if target is not None:
+            terms["motivation"] = R.motivation_reward(path_to_fly_m(pos_prev_m, target) * -1.0,
+                                                      path_to_fly_m(pos_now_m, target) * -1.0, self.cfg)
+            goal = bool(reached) and not collision
+            terms["goal"] = R.goal_reward(goal, self.cfg)
+            if self.course is not None:
+                terms["area"], self.best_area = R.area_reward(self.area_index(pos_now_m), self.best_area, self.cfg)
+            return terms, bool(collision) or goal, goal
         terms["motivation"] = R.motivation_reward(self.progress_m(pos_prev_m), self.progress_m(pos_now_m), self.cfg)
         goal = False
         if self.course is not None:
