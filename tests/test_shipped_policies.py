@@ -53,7 +53,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
                "general": [("procgen", 40, 0.05)],
-               "navigator": [("procgen", 40, 0.175)]}
+               "navigator": [("procgen", 40, 0.25), ("static", 20, 0.45)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
 never trained on), one episode each.
@@ -74,10 +74,11 @@ Measured 2026-12-18 on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_I
 MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10:
 general on test courses 3 / 0 / 3 / 1 (7/40), other kernels 3 / 0 / 2 / 1 (6/40): the bar of 2/40 fails
 for a policy that flies at 15-17.5 % with a binomial probability of about 0.5 %. General on static 0/20
-and dynamic 0/20, so it has no static row (issue 14 asks for 8 of 10). Navigator on test courses
-6 / 5 / 4 / 3 (18/40), other kernels 5 / 4 / 4 / 4 (17/40): bar 7/40 (below 0.1 %). Navigator on static
-5/20, 3/20 with the other kernels: too low and too CPU-dependent for a bar yet, so no static row either;
-dynamic 0/20."""
+and dynamic 0/20, so it has no static row (issue 14 asks for 8 of 10). Navigator (checkpoint
+770, shipped in the second session of 2026-12-18) on test courses 8 / 5 / 5 / 5 (23/40), other kernels
+7 / 5 / 4 / 3 (19/40): the bar of 10/40 fails for a policy at 47.5 % with a binomial probability of about
+0.1 %. Navigator on static (seeds 0-19) 8 / 7 (15/20) with both kernel sets: the bar of 9/20 fails at 75 %
+with a probability of about 0.1 %. Dynamic 1/20 (both): no row."""
 
 
 def _fly_row(pol, name, course, episodes):
