@@ -90,10 +90,15 @@ def decode_state(x: Any) -> Any:
     return x
 
 
+def _temp_path(path: Path) -> Path:
+    """The temp file beside ``path`` that an atomic rewrite goes through (``_TEMP_RE`` finds stale ones)."""
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` via a temp file in the same folder and ``os.replace``; no partial file remains."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = _temp_path(path)
     try:
         with open(tmp, "wb") as f:
             f.write(data)
@@ -259,36 +264,34 @@ class EpisodeLog:
         ever complete when they end in a newline (every row is written with one). Returns the number
         of rows kept.
         """
-        # Streamed line by line into a temp file, then os.replace: reading the whole file into lists of
-        # rows (the first version) made a transient allocation that grows with the run on every resume,
-        # and glibc kept the pages: the 60-min soak's RSS crept up with its resumes (200 resumes of a
-        # 40k-row file: +30 MB; flat now). A file that needs no change is left untouched.
+        # Streamed line by line, and rewritten (temp file + os.replace) only when a row must go: reading the
+        # whole file into lists of rows (the first version) made a transient allocation that grows with the
+        # run on every resume, and glibc kept the pages: the 60-min soak's RSS crept up with its resumes
+        # (200 resumes of a 40k-row file: +30 MB; flat now).
         width = len(self.columns)
-        tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
-        kept = dropped = 0
+
+        def keep(line: str) -> bool:  # a torn (unterminated) last line is dropped too
+            if not line.endswith("\n"):
+                return False
+            row = next(csv.reader([line[:-1]]), [])
+            return len(row) == width and int(row[0]) <= global_step
+
+        with open(self.path, newline="") as src:
+            header = src.readline()
+            total = kept = 0
+            for line in src:
+                total += 1
+                kept += keep(line)
+        if header.endswith("\n") and kept == total:
+            return kept
+        tmp = _temp_path(self.path)
         try:
             with open(self.path, newline="") as src, open(tmp, "w", newline="") as dst:
-                header = src.readline()
-                dst.write(header if header.endswith("\n") else header + "\n")
-                changed = not header.endswith("\n")
-                for line in src:
-                    if not line.endswith("\n"):  # torn (unterminated) last line
-                        changed = True
-                        break
-                    row = next(csv.reader([line[:-1]]), [])
-                    if len(row) == width and int(row[0]) <= global_step:
-                        dst.write(line)
-                        kept += 1
-                    else:
-                        dropped += 1
-                changed = changed or dropped > 0
-                if changed:
-                    dst.flush()
-                    os.fsync(dst.fileno())
-            if changed:
-                os.replace(tmp, self.path)
-            else:
-                tmp.unlink()
+                dst.write(src.readline().rstrip("\n") + "\n")
+                dst.writelines(line for line in src if keep(line))
+                dst.flush()
+                os.fsync(dst.fileno())
+            os.replace(tmp, self.path)
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise

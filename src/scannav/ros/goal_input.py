@@ -36,7 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scannav.env.goal import GOAL_DIM, GoalConfig, WaypointTracker, goal_observation, validate_waypoints
+from scannav.env.goal import (GOAL_DIM, GoalConfig, WaypointTracker, goal_observation, route_arclength_m,
+                              validate_waypoints)
 
 NONE, ACTIVE, REACHED, CLEARED = "none", "active", "reached", "cleared"
 """States of :class:`GoalStatus`: no target yet, flying to one, the last waypoint reached, list cleared."""
@@ -222,7 +223,8 @@ class GoalInput:
             return GoalStatus(self._state, 0, 0, None, math.nan, self._source, self._received)
         w = self._tracker.waypoints[0]
         i = int(self._tracker.index[0])
-        remaining = float(np.linalg.norm(np.diff(w[i:], axis=0), axis=1).sum()) if i + 1 < len(w) else 0.0
+        s_m = route_arclength_m(w)
+        remaining = float(s_m[-1] - s_m[i])
         return GoalStatus(self._state, i, len(w), w[i].copy(), self._distance, self._source, self._received,
                           remaining)
 

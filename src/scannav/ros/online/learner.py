@@ -52,7 +52,7 @@ from scannav.agent.ppo import UpdateStats, ppo_update
 from scannav.env import rewards as R
 
 from ..core import HOLD, Command, StepRecord
-from ..goal_input import HOLD_REASONS, REACHED, GoalStatus
+from ..goal_input import GoalStatus
 from ..safety import Pose
 from .acting import Sample, SamplingPolicy
 from .batch import Transition, build_batch
@@ -199,7 +199,8 @@ class OnlineLearner:
     def on_command(self, now_s: float, cmd: Command) -> None:
         """Node command listener: holds end or cut the step in flight (flown commands come via :meth:`on_step`)."""
         if cmd.mode == HOLD:
-            self._put(("hold", now_s, cmd.reason, np.array(cmd.pos_world_m, dtype=np.float64)))
+            reached = cmd.goal is not None and cmd.goal.reached  # a navigator's "goal reached" hold
+            self._put(("hold", now_s, cmd.reason, np.array(cmd.pos_world_m, dtype=np.float64), reached))
 
     def _put(self, event: tuple) -> None:
         self._seq += 1
@@ -240,10 +241,10 @@ class OnlineLearner:
             self._cut()  # events were lost: what happened between is unknown
         self._last_seq = seq
         if kind == "hold":
-            reason, pos = ev[3], ev[4]
+            reason, pos, reached = ev[3], ev[4], ev[5]
             if self._pending is not None and reason.startswith(COLLISION_HOLD_PREFIX):
                 self._outcome(pos, True, None)  # the hold replaced the next step: it ends the episode
-            elif self._pending is not None and self._pending.target is not None and reason == HOLD_REASONS[REACHED]:
+            elif self._pending is not None and self._pending.target is not None and reached:
                 self._outcome(pos, False, None, reached=True)  # the move reached the last waypoint
             else:
                 self._cut()

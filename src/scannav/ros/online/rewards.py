@@ -72,20 +72,19 @@ class OnboardReward:
         """
         terms = {t: 0.0 for t in R.TERMS}
         terms["collision"] = R.collision_reward(bool(collision), self.cfg)
-        if target is not None:
-            terms["motivation"] = R.motivation_reward(path_to_fly_m(pos_prev_m, target) * -1.0,
-                                                      path_to_fly_m(pos_now_m, target) * -1.0, self.cfg)
+        if target is not None:  # a navigator: progress and goal toward its commanded target
+            terms["motivation"] = R.motivation_reward(-path_to_fly_m(pos_prev_m, target),
+                                                      -path_to_fly_m(pos_now_m, target), self.cfg)
             goal = bool(reached) and not collision
-            terms["goal"] = R.goal_reward(goal, self.cfg)
+        else:
+            terms["motivation"] = R.motivation_reward(self.progress_m(pos_prev_m), self.progress_m(pos_now_m),
+                                                      self.cfg)
+            goal = False
             if self.course is not None:
-                terms["area"], self.best_area = R.area_reward(self.area_index(pos_now_m), self.best_area, self.cfg)
-            return terms, bool(collision) or goal, goal
-        terms["motivation"] = R.motivation_reward(self.progress_m(pos_prev_m), self.progress_m(pos_now_m), self.cfg)
-        goal = False
+                # Entering the goal pays, staying does not: onboard, nobody resets the drone out of the goal box.
+                region = self.course.goal.region
+                goal = region.contains(pos_now_m) and not region.contains(pos_prev_m) and not collision
         if self.course is not None:
             terms["area"], self.best_area = R.area_reward(self.area_index(pos_now_m), self.best_area, self.cfg)
-            # Entering the goal pays, staying does not: onboard, nobody resets the drone out of the goal box.
-            region = self.course.goal.region
-            goal = region.contains(pos_now_m) and not region.contains(pos_prev_m) and not collision
-            terms["goal"] = R.goal_reward(goal, self.cfg)
+        terms["goal"] = R.goal_reward(goal, self.cfg)
         return terms, bool(collision) or goal, goal
