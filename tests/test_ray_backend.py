@@ -344,3 +344,34 @@ def test_ctrl_c_on_a_ray_run_checkpoints_exits_cleanly_and_stops_every_worker(tm
     data = runs.load_checkpoint(runs.latest_checkpoint(tmp_path / "c"))
     assert 0 < data["counters"]["global_step"] < 1_000_000
     assert not _wait_gone(_worker_pids(text)), "workers outlived the run"
+
+
+def test_procgen_workers_log_their_curriculum_difficulty(ray_local):
+    """Each worker's procgen env runs its own curriculum; the driver logs it per worker and as the mean
+    ``charts/difficulty`` (the local collector's scalar), equal to a local run of the same seeds."""
+    from scannav.env.procgen_env import ProcgenEnvConfig
+
+    cfg = _cfg(horizon_steps=24)
+    env_cfg = EnvConfig(obs_mode="depth")
+    # A window of 2 episodes: a random policy's crashes lower the difficulty within a few rollouts.
+    pg = ProcgenEnvConfig(seed=3, difficulty=0.5, pool_size=4, refresh_every_episodes=2, curriculum=True,
+                          curriculum_window=2)
+    venv, _, _ = make_envs("procgen", env_cfg, 2, pg)
+    local = RolloutCollector(venv, cfg.reward_terms, cfg.ppo.gamma, False)
+    remote = RayRolloutCollector("procgen", env_cfg, cfg, RayConfig(workers=1, envs_per_worker=2, worker_cpus=0.5), pg)
+    try:
+        torch.manual_seed(0)
+        model = ActorCritic(venv.single_observation_space, venv.single_action_space, cfg.network)
+        rng_l, rng_r = np.random.default_rng(1), np.random.default_rng(1)
+        local.reset(7)
+        remote.reset(7)
+        for _ in range(4):
+            local.collect(model, rng_l, 24)
+            remote.collect(model, rng_r, 24)
+        want = local.metrics()["charts/difficulty"]
+        got = remote.metrics()
+        assert want < 0.5, "the curriculum never moved: the test would not tell a stale value from a live one"
+        assert got["charts/difficulty"] == want
+        assert got["ray/worker0/difficulty"] == want
+    finally:
+        remote.close()

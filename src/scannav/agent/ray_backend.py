@@ -265,6 +265,7 @@ class RayRolloutCollector:
         for i, r in enumerate(results):
             self._metrics[f"ray/worker{i}_steps_per_s"] = r["steps"] / max(r["rollout_s"], 1e-9)
         self._metrics["ray/overhead_s"] = (t1 - t0) - max(r["rollout_s"] for r in results)
+        self._metrics.update(_env_metrics(results))
         return rollout, episodes
 
     def _merge(self, parts: Sequence[dict], model: ActorCritic) -> Rollout:
@@ -301,7 +302,8 @@ class RayRolloutCollector:
         return out
 
     def metrics(self) -> dict[str, float]:
-        """The last rollout's Ray figures (TensorBoard scalars): per-worker steps/s, collect time, restarts."""
+        """The last rollout's Ray figures (TensorBoard scalars): per-worker steps/s, collect time, restarts,
+        and the workers' env scalars (:func:`_env_metrics`)."""
         return dict(self._metrics)
 
     # -------------------------------------------------------------- checkpoints
@@ -344,3 +346,18 @@ class RayRolloutCollector:
             self._send_state = [True] * self.num_workers
         else:
             self._states = [None] * self.num_workers
+
+
+def _env_metrics(results: Sequence[dict]) -> dict[str, float]:
+    """The workers' env scalars: each worker's as ``ray/worker{i}/<name>`` and their mean under ``<name>``.
+
+    Each worker's procgen env runs its own curriculum (its difficulty follows its own episodes), so
+    ``charts/difficulty`` is the mean over workers and the per-worker values show how far they spread."""
+    out: dict[str, float] = {}
+    sums: dict[str, list[float]] = {}
+    for i, r in enumerate(results):
+        for name, v in (r.get("env_metrics") or {}).items():
+            out[f"ray/worker{i}/{name.split('/')[-1]}"] = float(v)
+            sums.setdefault(name, []).append(float(v))
+    out.update({name: sum(vs) / len(vs) for name, vs in sums.items()})
+    return out

@@ -134,6 +134,7 @@ class RolloutWorker:
         return {"rollout": arrays, "episodes": [dataclasses.asdict(e) for e in episodes],
                 "css_log": list(self.css_log), "rng": rng.bit_generator.state,
                 "steps": self.collector.global_step - step0, "rollout_s": seconds, "pid": os.getpid(),
+                "env_metrics": self.collector.metrics(),  # e.g. charts/difficulty of this worker's curriculum
                 "state": {"env": self.venv.state_dict(), "collector": self.collector.state_dict()}}
 
 
