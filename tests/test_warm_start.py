@@ -61,8 +61,41 @@ def test_same_spaces_copy_everything_and_misfits_are_refused_by_name():
     depth_only = _model(False, obs_mode="depth")
     with pytest.raises(ValueError, match="conv1.weight"):
         warm_start_state(depth_only.state_dict(), src.state_dict(), "x.pt")
-    with pytest.raises(ValueError, match="fc.weight"):
-        warm_start_state(src.state_dict(), _model(True).state_dict(), "x.pt")  # a goal source into a blind run
+    wide = _model(True).state_dict()
+    wide.pop("policy.pre.goal_scale")  # extra fc columns that are not a goal's: refused, not narrowed
+    with pytest.raises(ValueError, match="policy.trunk.fc.weight"):
+        warm_start_state(src.state_dict(), wide, "x.pt")
+
+
+def test_goal_blind_network_from_a_navigator_acts_as_it_would_for_a_goal_straight_ahead_at_the_clip():
+    """Narrowing (a generalist from a navigator's trunks): the goal columns fold into the bias as the response to
+    BLIND_GOAL, so for every image the new network's action and value equal the source's given a raw goal of
+    (1, 0, 0, D), D the distance clip (normalised: (1, 0, 0, 1)); any other goal gives other actions."""
+    from scannav.agent.warm_start import BLIND_GOAL
+    from scannav.env.goal import goal_box_clip_m
+
+    src, dst = _model(True, seed=0), _model(False, seed=1)
+    state, report = warm_start_state(dst.state_dict(), src.state_dict())
+    assert sorted(report["narrowed"]) == ["policy.trunk.fc.weight", "value.trunk.fc.weight"]
+    assert sorted(report["folded"]) == ["policy.trunk.fc.bias", "value.trunk.fc.bias"]
+    assert sorted(report["dropped"]) == ["policy.pre.goal_scale", "value.pre.goal_scale"]
+    dst.load_state_dict(state)
+    goal_space = make_spaces(EnvConfig(goal_obs=True))[0]
+    clip = goal_box_clip_m(goal_space.spaces["goal"])
+    assert BLIND_GOAL == (1.0, 0.0, 0.0, 1.0)
+    obs = _obs(goal_space)
+    ahead = {**obs, "goal": np.tile(np.array([1.0, 0.0, 0.0, clip], np.float32), (5, 1))}
+    left = {**obs, "goal": np.tile(np.array([0.0, 1.0, 0.0, 2.0], np.float32), (5, 1))}
+    blind = {k: v for k, v in obs.items() if k != "goal"}
+    with torch.no_grad():
+        a_src = src.act(obs_to_torch(ahead, src.obs_keys), noise=torch.zeros(5, 3))
+        a_left = src.act(obs_to_torch(left, src.obs_keys), noise=torch.zeros(5, 3))
+        a_dst = dst.act(obs_to_torch(blind, dst.obs_keys), noise=torch.zeros(5, 3))
+    for x, y in zip(a_src, a_dst):  # action, log-prob, mean, value
+        torch.testing.assert_close(x, y, rtol=1e-5, atol=1e-5)
+    same = max((x - y).abs().max().item() for x, y in zip(a_src[2:], a_dst[2:]))
+    other = max((x - y).abs().max().item() for x, y in zip(a_left[2:], a_dst[2:]))
+    assert other > 100 * max(same, 1e-7), "the goal made no difference: the fold would prove nothing"
 
 
 def test_cli_init_from_records_the_source_and_starts_from_its_weights(tmp_path):

@@ -3,7 +3,8 @@
 Beyond the paper, which trains every policy from scratch (§3). The navigator
 (issue 17) sees what the generalist sees plus a goal vector, so the generalist's
 conv trunks, which already tell free space from obstacles, are a better start
-than random weights. Only the weights travel: the optimiser, the step counters,
+than random weights. The reverse also holds: a goal-blind generalist (issue 14)
+can start from a navigator's trunks, which have flown far more clutter. Only the weights travel: the optimiser, the step counters,
 the RNGs and the env state start fresh, so the new run is a new run.
 
 Rules, per tensor of the new model:
@@ -13,7 +14,15 @@ Rules, per tensor of the new model:
   source ``(H, F)``): the image columns ``[:, :F]`` are copied and the goal
   columns keep their fresh initialisation, so the goal starts as a small
   perturbation of the source policy rather than being ignored;
+* the ``fc`` layer of a goal-blind trunk from a goal-conditioned source (new
+  shape ``(H, F)``, source ``(H, F + 4)``: a generalist from a navigator's
+  trunks): the image columns are copied and the goal columns are folded into
+  the bias as the source's response to :data:`BLIND_GOAL`, a target straight
+  ahead at the distance clip. The new policy starts as the navigator told
+  "fly on forward", which is what the paper's goal-blind SCAN does along its
+  course (§3); its ``fc.bias`` is reported as ``folded``;
 * only in the new model (the goal's ``goal_scale`` buffer): kept as initialised;
+  only in a goal-conditioned source that is narrowed (its ``goal_scale``): dropped;
 * anything else (a different trunk, other image keys): ``ValueError`` naming
   the tensor, before anything is changed.
 """
@@ -26,6 +35,11 @@ from typing import Any
 import torch
 
 from .. import runs
+from ..env.goal import GOAL_DIM
+
+BLIND_GOAL = (1.0, 0.0, 0.0, 1.0)
+"""The normalised goal input (body-frame unit vector x, y, z, distance / clip) folded into a goal-blind
+trunk's ``fc.bias`` when it is narrowed from a goal-conditioned source: straight ahead, as far as the clip."""
 
 
 def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Tensor], where: str = "source"
@@ -33,9 +47,12 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
     """The target state with the source's weights copied in by the rules above.
 
     Returns ``(new_state, report)`` with report keys ``copied``, ``widened``
-    (fc layers whose image columns were copied) and ``kept`` (target-only).
+    (fc layers whose image columns were copied), ``narrowed`` (fc layers whose goal columns were dropped),
+    ``folded`` (their biases, which took in :data:`BLIND_GOAL`'s response), ``kept`` (target-only) and
+    ``dropped`` (source-only goal buffers).
     """
-    out, report = {}, {"copied": [], "widened": [], "kept": []}
+    out, report = {}, {"copied": [], "widened": [], "narrowed": [], "folded": [], "kept": [], "dropped": []}
+    narrowed = _narrowed_layers(target, source)
     for name, t in target.items():
         s = source.get(name)
         if s is None:
@@ -44,6 +61,14 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
                                  f"its networks differ from this run's")
             out[name] = t.clone()
             report["kept"].append(name)
+        elif name in narrowed:
+            out[name] = s[:, :t.shape[1]].detach().to(t.dtype).clone()
+            report["narrowed"].append(name)
+        elif name.endswith("fc.bias") and name[:-len("bias")] + "weight" in narrowed and s.shape == t.shape:
+            w_goal = source[name[:-len("bias")] + "weight"][:, -GOAL_DIM:].detach().to(torch.float64)
+            fold = w_goal @ torch.tensor(BLIND_GOAL, dtype=torch.float64)
+            out[name] = (s.detach().to(torch.float64) + fold).to(t.dtype)
+            report["folded"].append(name)
         elif s.shape == t.shape:
             out[name] = s.detach().to(t.dtype).clone()
             report["copied"].append(name)
@@ -57,9 +82,27 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
             raise ValueError(f"--init-from {where}: tensor {name!r} has shape {tuple(s.shape)} there and "
                              f"{tuple(t.shape)} here; its networks differ from this run's")
     unused = sorted(set(source) - set(target))
+    if narrowed:  # a goal-conditioned source narrowed to a goal-blind run: its goal buffers have no use here
+        report["dropped"] = [n for n in unused if n.endswith("goal_scale")]
+        unused = [n for n in unused if n not in report["dropped"]]
     if unused:
         raise ValueError(f"--init-from {where}: tensors {unused[:4]} have no place in this run's networks")
     return out, report
+
+
+def _narrowed_layers(target: dict[str, torch.Tensor], source: dict[str, torch.Tensor]) -> set[str]:
+    """The fc weights that lose exactly the goal's columns: a goal-blind target trunk (no ``goal_scale``
+    beside it) from a goal-conditioned source trunk (one beside it)."""
+    out = set()
+    for name, t in target.items():
+        s = source.get(name)
+        if not name.endswith("trunk.fc.weight") or s is None or s.dim() != 2 or t.dim() != 2:
+            continue
+        net = name[:-len("trunk.fc.weight")]
+        if (s.shape[0] == t.shape[0] and s.shape[1] == t.shape[1] + GOAL_DIM and f"{net}pre.goal_scale" in source
+                and f"{net}pre.goal_scale" not in target):
+            out.add(name)
+    return out
 
 
 def warm_start(trainer: Any, checkpoint: str | Path) -> dict[str, Any]:
@@ -77,4 +120,5 @@ def warm_start(trainer: Any, checkpoint: str | Path) -> dict[str, Any]:
         trainer.learner.load_state_dict(state)
     step = int(data.get("counters", {}).get("global_step", 0))
     return {"path": str(path), "global_step": step,
-            "copied": len(report["copied"]), "widened": report["widened"], "kept": report["kept"]}
+            "copied": len(report["copied"]), "widened": report["widened"], "kept": report["kept"],
+            "narrowed": report["narrowed"], "folded": report["folded"], "dropped": report["dropped"]}

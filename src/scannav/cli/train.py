@@ -44,8 +44,9 @@ def register(sub) -> None:
     t.add_argument("--runs-dir", default="runs", help="folder holding run folders (default: runs)")
     t.add_argument("--resume", action="store_true", help="continue the run <runs-dir>/<name> from its newest checkpoint")
     t.add_argument("--init-from", default=None, metavar="CHECKPOINT",
-                   help="a fresh run starts from this checkpoint's networks (e.g. the generalist's for a navigator; "
-                        "goal inputs added; optimiser and counters start fresh)")
+                   help="a fresh run starts from this checkpoint's networks (e.g. the generalist's for a navigator: "
+                        "goal inputs added; or a navigator's for a goal-blind generalist: goal inputs folded in "
+                        "as a target straight ahead; optimiser and counters start fresh)")
     t.add_argument("--start", default="CSS", choices=["D", "RSP", "CSS"],
                    help="start states: D (course start), RSP, CSS (RSP alternating with the worst subset; default)")
     t.add_argument("--rollout", default="horizon", choices=["horizon", "episode"],
