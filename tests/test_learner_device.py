@@ -81,3 +81,29 @@ def test_checkpoint_of_the_copy_path_resumes_on_the_one_model_path(tmp_path, mon
     c.train(num_updates=2)
     c.close()
     _same(a, c)
+
+
+def test_fp16_loss_scale_travels_in_checkpoints(tmp_path, monkeypatch):
+    """A resumed fp16 run keeps the loss scale it had reached (not the initial one). The CUDA scaler is
+    replaced by a CPU one that doubles its scale after every finite step, so the scale counts the steps taken;
+    the learner-copy path (a CUDA learner's) is forced on the CPU."""
+    monkeypatch.setattr(trainer_mod, "_needs_learner_copy", lambda device: True)
+    monkeypatch.setattr(trainer_mod, "_grad_scaler_for",
+                        lambda device, amp: torch.amp.GradScaler("cpu", init_scale=2.0**4, growth_interval=1))
+    envs_a = make_envs(2)
+    extra_a, load_a, _ = env_state_hooks(envs_a)
+    cfg = TrainConfig.from_dict({**CFG.to_dict(), "checkpoint_every_updates": 1})
+    a = Trainer(envs_a, cfg, tmp_path / "a", extra_state_fn=extra_a, load_extra_state_fn=load_a)
+    a.train(num_updates=2)
+    a.close()
+    scale = a._grad_scaler.get_scale()
+    assert scale > 2.0**4, "the scaler never stepped: the test would prove nothing"
+    data = runs.load_checkpoint(runs.latest_checkpoint(tmp_path / "a"))
+    assert data["grad_scaler"]["scale"] == scale
+    envs_b = make_envs(2)
+    extra_b, load_b, _ = env_state_hooks(envs_b)
+    b = Trainer.resume(envs_b, tmp_path / "a", extra_state_fn=extra_b, load_extra_state_fn=load_b)
+    assert b._grad_scaler.get_scale() == scale
+    b.train(num_updates=1)
+    b.close()
+    assert b._grad_scaler.get_scale() > scale

@@ -96,11 +96,10 @@ class Trainer:
                 self.learner.set_autocast_bf16(False)  # the CPU trunk autocast; CUDA uses TrainConfig.amp
                 if config.amp != "off":
                     self._amp_dtype = torch.bfloat16 if config.amp == "bf16" else torch.float16
-                if config.amp == "fp16":
-                    self._grad_scaler = torch.amp.GradScaler("cuda")
         elif config.amp != "off":
             warnings.warn(f"TrainConfig.amp={config.amp!r} applies to a CUDA learner only; the learner is on "
                           f"{self.device}, so it runs in float32 (see TrainConfig.bf16 for CPU autocast)", stacklevel=2)
+        self._grad_scaler = _grad_scaler_for(self.device, config.amp)
         self.optimizer = torch.optim.Adam(self.learner.parameters(), lr=config.ppo.learning_rate,
                                           eps=config.ppo.adam_eps)
         self.kl_beta = float(config.ppo.kl_beta_init)
@@ -170,6 +169,9 @@ class Trainer:
             "model": self.model.state_dict(),
             "optimizer": self.optimizer.state_dict() if self.learner is self.model else _to_cpu(self.optimizer.state_dict()),
             "kl_beta": self.kl_beta,
+            # fp16 loss scaling (a CUDA learner's --amp fp16): the scale it has grown or backed off to, so a
+            # resumed run does not start again from the initial 2^16 and skip steps finding it.
+            **({} if self._grad_scaler is None else {"grad_scaler": self._grad_scaler.state_dict()}),
             "counters": {"update": self.update, "global_step": self.global_step, "episodes": self.episodes},
             "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
             "rollout": {**self.collector.state_dict(), "needs_reset_seed": self._needs_reset_seed},
@@ -234,6 +236,8 @@ class Trainer:
         except (RuntimeError, KeyError, ValueError) as e:
             raise runs.CheckpointError(f"checkpoint {path}: model/optimiser do not fit these envs ({e})") from e
         self.kl_beta = float(data["kl_beta"])
+        if self._grad_scaler is not None and data.get("grad_scaler"):
+            self._grad_scaler.load_state_dict(data["grad_scaler"])  # absent: a run saved without fp16 starts fresh
         self.update = int(data["counters"]["update"])
         self.episodes = int(data["counters"]["episodes"])
         self.rng.bit_generator.state = data["rng"]["numpy"]
@@ -341,6 +345,12 @@ class Trainer:
             # step a run killed while checkpointing that same update has already logged.
             self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self._start_step + 1)
         return self._writer
+
+
+def _grad_scaler_for(device: torch.device, amp: str):
+    """The loss scaler of an fp16 CUDA learner (None otherwise: bf16 and float32 need none). Tests patch it
+    to a CPU scaler to check that its state travels in checkpoints."""
+    return torch.amp.GradScaler("cuda") if device.type == "cuda" and amp == "fp16" else None
 
 
 def _needs_learner_copy(device: torch.device) -> bool:
