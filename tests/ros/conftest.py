@@ -18,6 +18,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import contextlib
+
 import pytest
 
 from scannav.ros import INSTALL_HINT, ros_available
@@ -213,6 +215,54 @@ def write_constant_onnx(path, action, hw=(64, 64)) -> None:
     onnx.save(model, str(path))
 
 
+@contextlib.contextmanager
+def sim_process(roscore, cmd: list[str], topics, log_path: Path, check_rc: bool = True):
+    """Run a sim node command (``cmd``) against ``roscore`` until its first odometry on ``topics``; yields its
+    log path, then stops it with SIGINT. ``check_rc``: a non-zero exit fails the test, with the log."""
+    import rospy
+    from nav_msgs.msg import Odometry
+
+    log = open(log_path, "wb")
+    proc = subprocess.Popen(cmd, env=roscore.env, cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    try:
+        try:
+            rospy.wait_for_message(topics.resolve("odometry"), Odometry, timeout=120.0)
+        except rospy.ROSException:
+            stop_process(proc)
+            pytest.fail(f"sim node published no odometry; log:\n{log_path.read_text()[-3000:]}")
+        yield log_path
+        rc = stop_process(proc)
+    finally:
+        if proc.poll() is None:
+            stop_process(proc)
+        log.close()
+    if check_rc:
+        assert rc == 0, f"sim node exited with {rc} on SIGINT; log:\n{log_path.read_text()[-3000:]}"
+
+
+def reset_sim(topics, start_m, timeout_s: float = 5.0):
+    """Publish the sim's reset and wait until odometry shows the drone at ``start_m`` (world frame, m);
+    returns that position."""
+    import numpy as np
+    import rospy
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Empty
+
+    pub = rospy.Publisher(topics.resolve("reset"), Empty, queue_size=1)
+    wait_connected(pub)
+    pub.publish(Empty())
+    deadline = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < deadline:
+            p = rospy.wait_for_message(topics.resolve("odometry"), Odometry, timeout=2.0).pose.pose.position
+            if np.allclose([p.x, p.y, p.z], start_m, atol=1e-6):
+                return np.array([p.x, p.y, p.z])
+    finally:
+        pub.unregister()
+    raise AssertionError("the sim did not reset")
+
+
 @pytest.fixture(scope="session")
 def ros_helpers():
     """The helpers above, for test modules (importing conftest by name is fragile across test trees)."""
@@ -220,4 +270,4 @@ def ros_helpers():
 
     return SimpleNamespace(Recorder=Recorder, wait_connected=wait_connected, stop_process=stop_process,
                            python_module_cmd=python_module_cmd, write_constant_onnx=write_constant_onnx,
-                           repo=REPO)
+                           sim_process=sim_process, reset_sim=reset_sim, repo=REPO)

@@ -286,24 +286,12 @@ RATE_HZ = 8.0
 @pytest.fixture(scope="module")
 def sim(roscore, ros_node, ros_helpers, tmp_path_factory):
     """``scannav.ros.sim_node`` on the tiny course as a subprocess."""
-    import rospy
-    from nav_msgs.msg import Odometry
-
     from scannav.ros.topics import Topics
 
-    log_path = tmp_path_factory.mktemp("sim_online") / "sim.log"
-    log = open(log_path, "wb")
     cmd = ros_helpers.python_module_cmd("scannav.ros.sim_node", "--course", "tiny", "--mav", MAV)
-    proc = subprocess.Popen(cmd, env=roscore.env, cwd=ros_helpers.repo, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-    try:
-        rospy.wait_for_message(Topics(mav=MAV).resolve("odometry"), Odometry, timeout=120.0)
-    except rospy.ROSException:
-        ros_helpers.stop_process(proc)
-        pytest.fail(f"sim node published no odometry; log:\n{log_path.read_text()[-3000:]}")
-    yield log_path
-    ros_helpers.stop_process(proc)
-    log.close()
+    log_path = tmp_path_factory.mktemp("sim_online") / "sim.log"
+    with ros_helpers.sim_process(roscore, cmd, Topics(mav=MAV), log_path, check_rc=False) as path:
+        yield path
 
 
 def read_updates(path: Path) -> list[dict[str, float]]:

@@ -27,11 +27,10 @@ if not ros_available():
     pytest.skip(INSTALL_HINT, allow_module_level=True)
 
 import rosbag  # noqa: E402
-import rospy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from std_msgs.msg import Bool, Empty, Float32  # noqa: E402
+from std_msgs.msg import Bool, Float32  # noqa: E402
 
 from scannav.ros.core import FLY, CoreConfig  # noqa: E402
 from scannav.ros.node import PolicyNode, PolicyNodeConfig  # noqa: E402
@@ -65,36 +64,14 @@ class ScriptedForward:
 def sim(roscore, ros_node, ros_helpers, tmp_path_factory):
     """``scannav.ros.sim_node`` on the tiny course as a subprocess; yields its log path."""
     TickedWorld(load_course("tiny")).render()  # compile / fill the numba cache here, not in the child
-    log_path = tmp_path_factory.mktemp("sim") / "sim.log"
-    log = open(log_path, "wb")
     cmd = ros_helpers.python_module_cmd("scannav.ros.sim_node", "--course", "tiny", "--mav", TOPICS.mav)
-    proc = subprocess.Popen(cmd, env=roscore.env, cwd=ros_helpers.repo, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-    try:
-        rospy.wait_for_message(TOPICS.resolve("odometry"), Odometry, timeout=120.0)
-    except rospy.ROSException:
-        ros_helpers.stop_process(proc)
-        pytest.fail(f"sim node published no odometry; log:\n{log_path.read_text()[-3000:]}")
-    yield log_path
-    rc = ros_helpers.stop_process(proc)
-    log.close()
-    assert rc == 0, f"sim node exited with {rc} on SIGINT; log:\n{log_path.read_text()[-3000:]}"
+    with ros_helpers.sim_process(roscore, cmd, TOPICS, tmp_path_factory.mktemp("sim") / "sim.log") as log_path:
+        yield log_path
 
 
 def reset_sim(ros_helpers) -> np.ndarray:
     """Put the drone back at the start; returns the start position once odometry shows it."""
-    pub = rospy.Publisher(TOPICS.resolve("reset"), Empty, queue_size=1)
-    ros_helpers.wait_connected(pub)
-    pub.publish(Empty())
-    start = load_course("tiny").start.region.center_m
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        m = rospy.wait_for_message(TOPICS.resolve("odometry"), Odometry, timeout=2.0)
-        p = m.pose.pose.position
-        if np.allclose([p.x, p.y, p.z], start, atol=1e-6):
-            pub.unregister()
-            return start
-    raise AssertionError("the sim did not reset")
+    return ros_helpers.reset_sim(TOPICS, load_course("tiny").start.region.center_m)
 
 
 def xyz(p) -> np.ndarray:
