@@ -52,7 +52,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
-               "general": [("procgen", 40, 0.05)],
+               "general": [("procgen", 40, 0.2), ("static", 20, 0.15)],
                "navigator": [("procgen", 40, 0.25), ("static", 20, 0.45)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
@@ -68,17 +68,18 @@ of 20 (93/100). The outcomes of single episodes differ between the CPUs but the 
 block of 20 falls below 14 with a binomial probability of about 0.5 %, and no measured block came within two
 episodes of the bar.
 
-General and navigator are early snapshots (issues 14 and 17 stay open: their targets are far off), and
-their bars are regression bars, not the issues' targets: an untrained or broken policy scores 0 on every row.
-Measured 2026-12-18 on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
-MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10:
-general on test courses 3 / 0 / 3 / 1 (7/40), other kernels 3 / 0 / 2 / 1 (6/40): the bar of 2/40 fails
-for a policy that flies at 15-17.5 % with a binomial probability of about 0.5 %. General on static 0/20
-and dynamic 0/20, so it has no static row (issue 14 asks for 8 of 10). Navigator (checkpoint
-770, shipped in the second session of 2026-12-18) on test courses 8 / 5 / 5 / 5 (23/40), other kernels
-7 / 5 / 4 / 3 (19/40): the bar of 10/40 fails for a policy at 47.5 % with a binomial probability of about
-0.1 %. Navigator on static (seeds 0-19) 8 / 7 (15/20) with both kernel sets: the bar of 9/20 fails at 75 %
-with a probability of about 0.1 %. Dynamic 1/20 (both): no row."""
+General and navigator are snapshots of runs still training (issues 14 and 17 stay open: their targets are
+far off), and their bars are regression bars, not the issues' targets: an untrained or broken policy scores
+0 on every row. Measured on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
+MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10.
+General (general-s2 checkpoint 646, shipped 2026-12-20) on test courses 4 / 5 / 4 / 4 (17/40), other
+kernels 4 / 4 / 7 / 3 (18/40): the bar of 8/40 fails for a policy at 42.5 % with a binomial probability of
+about 0.07 %; on static (seeds 0-19) 4 / 4 (8/20), other kernels 4 / 5 (9/20): the bar of 3/20 fails at
+40 % with a probability of about 0.4 %; dynamic 0/20 with both (no row: issue 14 asks for 8 of 10).
+Navigator (navigator-s0 checkpoint 770, shipped 2026-12-18) on test courses 8 / 5 / 5 / 5 (23/40), other
+kernels 7 / 5 / 4 / 3 (19/40): the bar of 10/40 fails for a policy at 47.5 % with a binomial probability
+of about 0.1 %. Navigator on static (seeds 0-19) 8 / 7 (15/20) with both kernel sets: the bar of 9/20 fails
+at 75 % with a probability of about 0.1 %. Dynamic 1/20 (both): no row."""
 
 
 def _fly_row(pol, name, course, episodes):
