@@ -8,6 +8,7 @@ with the install hint when ROS 1 is not importable, unless
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -17,8 +18,6 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-
-import contextlib
 
 import pytest
 

@@ -89,7 +89,6 @@ class Trainer:
         self.device = resolve_device(config.device)
         self.learner = self.model
         self._amp_dtype: torch.dtype | None = None
-        self._grad_scaler = None
         if _needs_learner_copy(self.device):
             self.learner = copy.deepcopy(self.model).to(self.device)
             if self.device.type == "cuda":

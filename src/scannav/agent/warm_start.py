@@ -4,8 +4,9 @@ Beyond the paper, which trains every policy from scratch (§3). The navigator
 (issue 17) sees what the generalist sees plus a goal vector, so the generalist's
 conv trunks, which already tell free space from obstacles, are a better start
 than random weights. The reverse also holds: a goal-blind generalist (issue 14)
-can start from a navigator's trunks, which have flown far more clutter. Only the weights travel: the optimiser, the step counters,
-the RNGs and the env state start fresh, so the new run is a new run.
+can start from a navigator's trunks, which have flown far more clutter. Only
+the weights travel: the optimiser, the step counters, the RNGs and the env
+state start fresh, so the new run is a new run.
 
 Rules, per tensor of the new model:
 
