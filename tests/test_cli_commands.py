@@ -9,7 +9,7 @@ import pytest
 
 import scannav.cli as cli
 
-SUBCOMMANDS = ["demo", "export-mjcf", "courses", "train", "watch", "eval", "plot", "play", "export", "ship", "ablate", "report",
+SUBCOMMANDS = ["demo", "export-mjcf", "courses", "train", "watch", "eval", "plot", "play", "export", "validate", "ship", "ablate", "report",
                "ros"]
 """``scannav --help``'s sub-commands, in order."""
 

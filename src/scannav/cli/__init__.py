@@ -19,11 +19,11 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("demo", "mjcf", "courses", "train", "eval", "export", "ship", "ablate", "report", "ros")
+COMMANDS = ("demo", "mjcf", "courses", "train", "eval", "export", "validate", "ship", "ablate", "report", "ros")
 """Sub-command modules of :mod:`scannav.cli`, in ``scannav --help`` order; each has ``register(sub)``.
 
 demo: ``demo``; mjcf: ``export-mjcf``; courses: ``courses generate|show|list``; train: ``train``; eval: ``watch``,
-``eval``, ``plot``, ``play``; export: ``export``; ship: ``ship``; ablate:
+``eval``, ``plot``, ``play``; export: ``export``; validate: ``validate``; ship: ``ship``; ablate:
 ``ablate``; report: ``report``; ros: ``ros node|sim``."""
 
 

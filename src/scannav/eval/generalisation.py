@@ -2,12 +2,13 @@
 
 A row is a :class:`CourseSpec`: either a fixed course (a shipped name such as
 ``"unknown"`` or a YAML path), flown ``episodes`` times with episode ``k`` reset
-with seed ``k`` (as Table 1), or a set of procedurally generated **test
+with seed ``episode_seed_base + k`` (``k`` by default, as Table 1), or a set of procedurally generated **test
 courses**, one episode on each: course ``k`` is
 ``generate_course(seed_base + k, difficulty)`` with ``seed_base`` at or above
 :data:`~scannav.env.procgen_env.TEST_SEED_BASE` (10**6), which the training
 streams never reach (stream ``s < 10`` uses generator seeds
-``s * 100_000 + k < 10**6``), and its episode is reset with seed ``k``.
+``s * 100_000 + k < 10**6``), and its episode is reset with seed
+``episode_seed_base + k``.
 
 Every episode starts at the course start (start mode D) and the policy acts
 deterministically (the Gaussian mean). The policy flies in its own env config
@@ -77,7 +78,8 @@ class CourseSpec:
     difficulty: float | None = None
     """Generated test courses: the generator difficulty in [0, 1] (None: a fixed course)."""
     episodes: int = 100
-    """Episodes: on the fixed course (seeds 0..episodes-1), or one per generated course."""
+    """Episodes: on the fixed course (reset seeds ``episode_seed_base`` + 0..episodes-1), or one per
+    generated course."""
     seed_base: int = TEST_SEED_BASE
     """Generator seed of the first test course; must be >= TEST_SEED_BASE (disjoint from training)."""
     waypoint_spacing_m: float | None = None
@@ -89,6 +91,9 @@ class CourseSpec:
     goal_input: bool | None = None
     """Which policies fly the row: None every one, True goal-conditioned ones only (implied by
     ``waypoint_spacing_m`` and ``final_goal_only``), False goal-blind ones only."""
+    episode_seed_base: int = 0
+    """Reset seed of episode 0 (episode ``k`` is reset with ``episode_seed_base + k``). The report and
+    Table 1 fly seeds from 0; validation (:mod:`scannav.eval.validation`) flies its own range."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.label, str) or not self.label.strip():
@@ -111,6 +116,10 @@ class CourseSpec:
             if self.final_goal_only:
                 raise ValueError(f"CourseSpec {self.label!r}: give at most one of waypoint_spacing_m and "
                                  "final_goal_only")
+        if isinstance(self.episode_seed_base, bool) or not isinstance(self.episode_seed_base, int) \
+                or self.episode_seed_base < 0:
+            raise ValueError(f"CourseSpec {self.label!r}: episode_seed_base must be an integer >= 0, "
+                             f"got {self.episode_seed_base!r}")
         if not isinstance(self.final_goal_only, bool):
             raise ValueError(f"CourseSpec {self.label!r}: final_goal_only must be a bool, got {self.final_goal_only!r}")
         if self.goal_input not in (None, True, False):
@@ -283,7 +292,7 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
                 if k == 0:
                     policy.check_compatible(env.observation_space)
                 _check_waypoints(spec, env)
-                rec = fly_episode(env, fn, seed=k)
+                rec = fly_episode(env, fn, seed=spec.episode_seed_base + k)
                 sites += end_sites([rec], env)
                 extra.append({"course_seed": seed, "course_name": env.course.name, **_waypoint_ends(env)})
             finally:
@@ -297,7 +306,7 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
             policy.check_compatible(env.observation_space)
             _check_waypoints(spec, env)
             for k in range(spec.episodes):
-                records.append(fly_episode(env, fn, seed=k))
+                records.append(fly_episode(env, fn, seed=spec.episode_seed_base + k))
                 extra.append(_waypoint_ends(env))
                 if progress is not None:
                     progress.update(1)
@@ -305,7 +314,7 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
         finally:
             env.close()
     controller = controller or policy.name
-    result = summarize(spec.label, controller, records)
+    result = summarize(spec.label, controller, records, seed=spec.episode_seed_base)
     for e, site in zip(result.per_episode, sites):
         e.update(site)
     for e, x in zip(result.per_episode, extra):

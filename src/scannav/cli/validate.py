@@ -1,0 +1,90 @@
+"""``scannav validate CANDIDATE...``: choose a checkpoint on validation courses (see :mod:`scannav.eval.validation`).
+
+Flies each candidate (a ``.pt`` checkpoint, an ``.onnx`` policy, or a folder of ``ckpt_*.pt``) from the
+course start with deterministic actions, on generated courses from seed 2,000,000 and on the fixed courses
+with episode seeds from 10,000: never Table 1's seeds, never the report's test courses. A ``.pt`` is flown
+from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
+success, and as its last line one JSON object; ``--out`` also writes that JSON (atomically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..threads import single_env_threads
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def _line(res) -> str:
+    rows = "  ".join(f"{k} {100 * v:.1f}%" for k, v in res.success.items())
+    return f"{Path(res.path).name} ({res.flown_as}, {res.seconds:.0f} s): {rows}  mean {100 * res.mean:.1f}%"
+
+
+def cmd_validate(args) -> int:
+    from .. import runs
+    from ..eval import validation as V
+    from ..eval.generalisation import NOISE_PROFILES
+
+    single_env_threads()
+    if args.noise not in NOISE_PROFILES:
+        raise ValueError(f"--noise must be one of {sorted(NOISE_PROFILES)}, got {args.noise!r}")
+    out = Path(args.out) if args.out else None
+    if out is not None and (out.is_dir() or not out.parent.is_dir()):
+        raise ValueError(f"--out {out}: must be a file path in an existing folder")
+    progress = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        progress = tqdm(unit="ep", leave=False)
+    try:
+        results = V.validate(args.candidates, episodes=args.episodes, fixed_episodes=args.fixed_episodes,
+                             difficulties=args.difficulties, courses=args.courses, flown_as=args.flown_as,
+                             noise=NOISE_PROFILES[args.noise], noise_name=args.noise, max_steps=args.max_steps,
+                             progress=progress, on_result=lambda r: print(_line(r), flush=True))
+    finally:
+        if progress is not None:
+            progress.close()
+    top = V.best(results)
+    print(f"best: {top.path} (mean {100 * top.mean:.1f}%)")
+    doc = {"candidates": [r.to_dict() for r in results], "best": top.path, "noise": args.noise,
+           "generator_seed_base": V.VALIDATION_SEED_BASE, "episode_seed_base": V.VALIDATION_EPISODE_SEED_BASE}
+    text = json.dumps(doc)
+    if out is not None:
+        runs.atomic_write_bytes(out, (text + "\n").encode())
+    print(text)
+    return 0
+
+
+def register(sub) -> None:
+    """Add the ``validate`` sub-command to the CLI."""
+    from ..eval.validation import DEFAULT_DIFFICULTIES, DEFAULT_FIXED_COURSES, FLOWN_AS
+
+    p = sub.add_parser("validate", help="fly candidate checkpoints on validation courses to choose one",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("candidates", nargs="+", help=".pt checkpoints, .onnx policies or folders of ckpt_*.pt")
+    p.add_argument("--episodes", type=int, default=40, help="generated courses per difficulty (default 40)")
+    p.add_argument("--fixed-episodes", type=int, default=20,
+                   help="episodes per fixed course, 0 for none (default 20)")
+    p.add_argument("--difficulties", type=_floats, default=DEFAULT_DIFFICULTIES,
+                   help="comma-separated generator difficulties (default 0.5,1.0)")
+    p.add_argument("--courses", type=_names, default=DEFAULT_FIXED_COURSES,
+                   help="comma-separated fixed courses, names or YAML paths (default static,dynamic,unknown)")
+    p.add_argument("--as", dest="flown_as", choices=FLOWN_AS, default="onnx",
+                   help="fly a .pt from its ONNX export (default) or from the checkpoint")
+    p.add_argument("--noise", default="off", help="camera noise profile: off (default) or kinect")
+    p.add_argument("--max-steps", type=int, help="episode step limit (default: the policy's own)")
+    p.add_argument("--out", help="also write the JSON result to this file")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_validate)

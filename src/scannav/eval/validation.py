@@ -1,0 +1,195 @@
+"""Validation: choosing a checkpoint on courses that neither training nor the report flies.
+
+A training run leaves many checkpoints, and single flights are chaotic, so which one to ship is a
+measurement, and it must not be made on the figures it is then judged by: never Table 1's episode
+seeds (0..99) and never the report's test courses. :func:`validate` flies every candidate from the
+course start with deterministic actions on:
+
+- generated **validation courses**: generator seeds from ``VALIDATION_SEED_BASE`` (2,000,000, the
+  courses ``scannav watch`` flies on a procgen run), one episode each. They are at or above ``TEST_SEED_BASE`` (10**6), which no training stream reaches,
+  and above the report's test courses, which start at ``TEST_SEED_BASE`` and are at most
+  :data:`MAX_VALIDATION_EPISODES` long;
+- the fixed courses (static, dynamic, unknown by default), with episode reset seeds from
+  :data:`VALIDATION_EPISODE_SEED_BASE` (10,000); the report and Table 1 use 0..99. A goal-conditioned
+  policy flies unknown with waypoints every 5 m of its route (the report's navigator row), a goal-blind
+  one without.
+
+By default a ``.pt`` candidate is **flown from its ONNX export**, the format users and the held-out
+courses fly. The reason is measured (``reports/notes.md``, navigator-s1): checkpoint 620 led on
+validation flown from the ``.pt`` and reached the unknown goal on 25 of 40 episodes from its ``.onnx``,
+although the two agree to 6e-7 per action; its flights sat on a knife edge that rounding tips.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from ..env.noise import NoiseConfig
+from ..env.procgen_env import TEST_SEED_BASE, VALIDATION_SEED_BASE
+from .generalisation import NOISE_OFF, ROW_WAYPOINT_SPACING_M, CourseSpec, fly_spec, has_goal_input
+
+MAX_VALIDATION_EPISODES = VALIDATION_SEED_BASE - TEST_SEED_BASE
+"""Most courses per validation row: the report's test courses (``TEST_SEED_BASE`` + 0..n-1) stay below the
+validation seeds for any n up to this, and so do the validation seeds' own rows."""
+VALIDATION_EPISODE_SEED_BASE = 10_000
+"""Reset seed of the first validation episode (Table 1 and the report fly 0..99; ``scannav watch`` too
+starts at 10,000)."""
+DEFAULT_DIFFICULTIES = (0.5, 1.0)
+"""Generator difficulties of the default validation rows (the report's two test-course rows)."""
+DEFAULT_FIXED_COURSES = ("static", "dynamic", "unknown")
+"""Fixed courses of the default validation rows."""
+FLOWN_AS = ("onnx", "pt")
+"""How a ``.pt`` candidate is flown: from its ONNX export (default) or from the checkpoint itself."""
+
+
+def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int = 20,
+                     difficulties: Sequence[float] = DEFAULT_DIFFICULTIES,
+                     courses: Sequence[str] = DEFAULT_FIXED_COURSES,
+                     waypoint_spacing_m: float = ROW_WAYPOINT_SPACING_M) -> list[CourseSpec]:
+    """The validation rows for a policy with (``goal_input``) or without a goal input.
+
+    ``episodes`` generated courses per difficulty, ``fixed_episodes`` episodes per fixed course (0 leaves
+    the fixed courses out). On ``unknown`` a goal-conditioned policy gets waypoints every
+    ``waypoint_spacing_m`` of the route. ValueError names a bad argument."""
+    for name, n, lo in (("episodes", episodes, 1), ("fixed_episodes", fixed_episodes, 0)):
+        if isinstance(n, bool) or not isinstance(n, int) or not lo <= n <= MAX_VALIDATION_EPISODES:
+            raise ValueError(f"validation: {name} must be an integer in [{lo}, {MAX_VALIDATION_EPISODES}], got {n!r}")
+    if not difficulties and (fixed_episodes == 0 or not courses):
+        raise ValueError("validation: no rows (no difficulties, and no fixed courses or fixed_episodes=0)")
+    specs = []
+    for d in difficulties:
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or not 0 <= d <= 1:
+            raise ValueError(f"validation: difficulty must be a number in [0, 1], got {d!r}")
+        specs.append(CourseSpec(f"procgen d={float(d):.1f}", difficulty=float(d), episodes=episodes,
+                                seed_base=VALIDATION_SEED_BASE, episode_seed_base=VALIDATION_EPISODE_SEED_BASE))
+    if fixed_episodes:
+        for c in courses:
+            if not isinstance(c, str) or not c.strip():
+                raise ValueError(f"validation: a fixed course must be a course name or YAML path, got {c!r}")
+            waypoints = goal_input and c == "unknown"
+            label = f"{c}, {waypoint_spacing_m:g} m waypoints" if waypoints else c
+            specs.append(CourseSpec(label, course=c, episodes=fixed_episodes,
+                                    waypoint_spacing_m=waypoint_spacing_m if waypoints else None,
+                                    episode_seed_base=VALIDATION_EPISODE_SEED_BASE))
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"validation: rows must be unique, got {labels}")
+    return specs
+
+
+def expand_candidates(paths: Sequence[str | Path]) -> list[Path]:
+    """Candidate files: each ``.pt``/``.onnx`` file as given; a folder gives its ``ckpt_*.pt`` files, or those
+    of its ``checkpoints/`` (a run folder), in name order. FileNotFoundError / ValueError name a bad path."""
+    if not paths:
+        raise ValueError("validation: give at least one checkpoint, .onnx file or folder of checkpoints")
+    out: list[Path] = []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            found = sorted(p.glob("ckpt_*.pt")) or sorted((p / "checkpoints").glob("ckpt_*.pt"))
+            if not found:
+                raise ValueError(f"validation: folder {p} has no ckpt_*.pt files (nor a checkpoints/ folder with any)")
+            out += found
+        elif p.is_file():
+            if p.suffix not in (".pt", ".onnx"):
+                raise ValueError(f"validation: {p} is neither a .pt checkpoint nor an .onnx policy")
+            out.append(p)
+        else:
+            raise FileNotFoundError(f"validation: no such checkpoint, ONNX file or folder: {p}")
+    return out
+
+
+@dataclass
+class CandidateResult:
+    """One candidate's validation: success per row, deterministic, from the course start."""
+
+    path: str
+    """The candidate as given (a ``.pt`` or ``.onnx`` file)."""
+    flown_as: str
+    """"onnx" (a ``.pt`` exported for the flight, or an ``.onnx`` given) or "pt"."""
+    success: dict[str, float] = field(default_factory=dict)
+    """Row label -> success rate in [0, 1]."""
+    episodes: dict[str, int] = field(default_factory=dict)
+    """Row label -> episodes flown."""
+    steps: dict[str, list[int]] = field(default_factory=dict)
+    """Row label -> each episode's length in actions (a fingerprint of the flights)."""
+    contact_successes: int = 0
+    """Successes that made ground-truth contact, over every row (must be 0)."""
+    seconds: float = 0.0
+    """Wall-clock of this candidate's flights (and export), seconds."""
+
+    @property
+    def mean(self) -> float:
+        """Unweighted mean of the rows' success rates: the ranking score."""
+        return sum(self.success.values()) / len(self.success) if self.success else 0.0
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "flown_as": self.flown_as, "success": dict(self.success),
+                "episodes": dict(self.episodes), "steps": {k: list(v) for k, v in self.steps.items()},
+                "mean": self.mean, "contact_successes": self.contact_successes, "seconds": round(self.seconds, 1)}
+
+
+def _load(path: Path, flown_as: str, tmp: Path):
+    from ..agent.inference import load_policy
+
+    if flown_as not in FLOWN_AS:
+        raise ValueError(f"validation: flown_as must be one of {FLOWN_AS}, got {flown_as!r}")
+    if path.suffix == ".onnx":
+        if flown_as == "pt":
+            raise ValueError(f"validation: {path} is an ONNX file and cannot be flown as a .pt checkpoint")
+        return load_policy(path), "onnx"
+    if flown_as == "pt":
+        return load_policy(path), "pt"
+    from ..agent.export import export_onnx
+
+    onnx = export_onnx(path, tmp / f"{path.stem}.onnx")  # parity-checked; CheckpointError for a bad file
+    return load_policy(onnx), "onnx"
+
+
+def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes: int = 20,
+             difficulties: Sequence[float] = DEFAULT_DIFFICULTIES, courses: Sequence[str] = DEFAULT_FIXED_COURSES,
+             flown_as: str = "onnx", noise: NoiseConfig = NOISE_OFF, noise_name: str = "off",
+             max_steps: int | None = None, progress=None, on_result=None) -> list[CandidateResult]:
+    """Fly every candidate of ``paths`` (:func:`expand_candidates`) on its :func:`validation_specs`.
+
+    Every candidate is loaded (and a ``.pt`` exported when ``flown_as`` is "onnx") before the first
+    flight, so a bad file fails before minutes are spent. ``on_result(result)`` is called after each
+    candidate. Returns the results in candidate order; :func:`best` picks one."""
+    if flown_as not in FLOWN_AS:
+        raise ValueError(f"validation: flown_as must be one of {FLOWN_AS}, got {flown_as!r}")
+    files = expand_candidates(paths)
+    out = []
+    with tempfile.TemporaryDirectory(prefix="scannav-validate-") as td:
+        loaded = []
+        for p in files:
+            t0 = time.perf_counter()
+            policy, how = _load(p, flown_as, Path(td))
+            specs = validation_specs(has_goal_input(policy), episodes, fixed_episodes, difficulties, courses)
+            loaded.append((p, policy, how, specs, time.perf_counter() - t0))
+        for p, policy, how, specs, t_load in loaded:
+            t0 = time.perf_counter()
+            res = CandidateResult(str(p), how)
+            for spec in specs:
+                row = fly_spec(policy, spec, noise_name, noise, max_steps=max_steps, progress=progress,
+                               controller=p.name)
+                res.success[spec.label] = row.result.success_rate
+                res.episodes[spec.label] = row.result.episodes
+                res.steps[spec.label] = [e["steps"] for e in row.result.per_episode]
+                res.contact_successes += len(row.contact_successes)
+            res.seconds = t_load + time.perf_counter() - t0
+            out.append(res)
+            if on_result is not None:
+                on_result(res)
+    return out
+
+
+def best(results: Sequence[CandidateResult]) -> CandidateResult:
+    """The candidate with the highest mean success (the first of equals); ValueError for none."""
+    if not results:
+        raise ValueError("validation: no results to choose from")
+    return max(results, key=lambda r: r.mean)  # max keeps the first of equal keys

@@ -1,0 +1,194 @@
+"""``scannav validate``: validation seeds disjoint from training and the report, the ONNX flight, the CLI."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from scannav.cli import main as cli_main
+from scannav.eval import generalisation as G
+from scannav.eval import validation as V
+from scannav.eval.episodes import fly_episode
+from scannav.eval.evaluate import make_eval_env
+from scannav.policies import POLICY_DIR
+from scannav.world.procgen import generate_course
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+GENERAL_PT = Path(POLICY_DIR) / "general.pt"
+GENERAL_ONNX = Path(POLICY_DIR) / "general.onnx"
+SMALL = dict(episodes=2, fixed_episodes=2, difficulties=(0.5,), courses=("static",))
+"""Two generated courses at d=0.5 and two static episodes: full flights, a few seconds each."""
+
+
+# --------------------------------------------------------------------------- seeds
+
+
+def test_validation_seeds_are_disjoint_from_training_the_report_and_table_1():
+    specs = V.validation_specs(False, episodes=V.MAX_VALIDATION_EPISODES, fixed_episodes=20)
+    gen = [s for s in specs if s.procgen]
+    assert [s.difficulty for s in gen] == [0.5, 1.0]
+    train = G.training_seed_range()
+    report = [s for s in G.default_specs(V.MAX_VALIDATION_EPISODES) if s.procgen]
+    for s in gen:
+        seeds = s.course_seeds()
+        assert seeds[0] == 2_000_000 and min(seeds) >= train.stop
+        assert all(max(r.course_seeds()) < min(seeds) for r in report)
+    fixed = [s for s in specs if not s.procgen]
+    assert [s.course for s in fixed] == ["static", "dynamic", "unknown"]
+    assert all(s.episode_seed_base == 10_000 > 99 for s in specs)  # Table 1 and the report fly 0..99
+    with pytest.raises(ValueError, match="episodes must be an integer"):
+        V.validation_specs(False, episodes=V.MAX_VALIDATION_EPISODES + 1)
+
+
+def test_a_goal_conditioned_policy_flies_unknown_with_5_m_waypoints():
+    blind = {s.label: s for s in V.validation_specs(False)}
+    goal = {s.label: s for s in V.validation_specs(True)}
+    assert "unknown" in blind and blind["unknown"].waypoint_spacing_m is None
+    assert "unknown, 5 m waypoints" in goal and goal["unknown, 5 m waypoints"].waypoint_spacing_m == 5.0
+    assert goal["static"].waypoint_spacing_m is None  # the policy's own spacing elsewhere, as in the report
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(episodes=0), "episodes must be"), (dict(episodes=True), "episodes must be"),
+    (dict(fixed_episodes=-1), "fixed_episodes must be"), (dict(difficulties=(1.5,)), "difficulty must be"),
+    (dict(difficulties=(float("nan"),)), "difficulty must be"), (dict(courses=("",)), "fixed course must be"),
+    (dict(difficulties=(), fixed_episodes=0), "no rows"), (dict(courses=("static", "static")), "unique"),
+])
+def test_bad_validation_arguments_are_named(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        V.validation_specs(False, **kwargs)
+
+
+def test_course_spec_checks_its_episode_seed_base():
+    with pytest.raises(ValueError, match="episode_seed_base must be an integer >= 0"):
+        G.CourseSpec("s", course="static", episode_seed_base=-1)
+    with pytest.raises(ValueError, match="episode_seed_base"):
+        G.CourseSpec("s", course="static", episode_seed_base=1.5)
+
+
+# --------------------------------------------------------------------------- candidates
+
+
+def test_candidates_expand_from_files_and_folders(tmp_path):
+    cand = tmp_path / "cand"
+    cand.mkdir()
+    for n in (2, 1):
+        (cand / f"ckpt_00000{n}.pt").write_bytes(b"x")
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "ckpt_000007.pt").write_bytes(b"x")
+    got = V.expand_candidates([cand, run, GENERAL_ONNX])
+    assert got == [cand / "ckpt_000001.pt", cand / "ckpt_000002.pt", run / "checkpoints" / "ckpt_000007.pt",
+                   GENERAL_ONNX]
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="no ckpt_"):
+        V.expand_candidates([tmp_path / "empty"])
+    with pytest.raises(FileNotFoundError, match="no such checkpoint"):
+        V.expand_candidates([tmp_path / "missing.pt"])
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(ValueError, match="neither a .pt"):
+        V.expand_candidates([tmp_path / "notes.txt"])
+    with pytest.raises(ValueError, match="at least one"):
+        V.expand_candidates([])
+
+
+def test_best_takes_the_highest_mean_and_the_first_of_equals():
+    a = V.CandidateResult("a", "onnx", {"x": 0.5, "y": 0.5})
+    b = V.CandidateResult("b", "onnx", {"x": 1.0, "y": 0.0})
+    c = V.CandidateResult("c", "onnx", {"x": 1.0, "y": 0.25})
+    assert V.best([a, b]).path == "a" and V.best([a, b, c]).path == "c"
+    with pytest.raises(ValueError, match="no results"):
+        V.best([])
+
+
+# --------------------------------------------------------------------------- flights
+
+
+@pytest.fixture(scope="module")
+def validated():
+    """The shipped general policy validated from its .pt (exported to ONNX on the fly) and from its .onnx."""
+    return V.validate([GENERAL_PT, GENERAL_ONNX], **SMALL)
+
+
+def test_a_checkpoint_is_flown_from_its_onnx_export(validated):
+    from_pt, from_onnx = validated
+    assert from_pt.flown_as == from_onnx.flown_as == "onnx"
+    # The shipped .onnx was exported from the shipped .pt: the same graph, so the same flights.
+    assert from_pt.steps == from_onnx.steps and from_pt.success == from_onnx.success
+    assert list(from_pt.success) == ["procgen d=0.5", "static"]
+    assert from_pt.episodes == {"procgen d=0.5": 2, "static": 2}
+
+
+def test_validation_flies_the_documented_seeds(validated):
+    """Flown here by hand from the seed contract: course 2,000,000 + k, reset seed 10,000 + k."""
+    from scannav.agent.inference import load_policy
+
+    pol = load_policy(GENERAL_ONNX)
+    fn = pol.policy_fn(deterministic=True)
+    cfg = G.generalisation_env_config(pol, G.NOISE_OFF)
+    steps, ok = [], []
+    for k in range(2):
+        env = make_eval_env(generate_course(2_000_000 + k, 0.5), cfg)
+        rec = fly_episode(env, fn, seed=10_000 + k)
+        env.close()
+        steps.append(rec.length)
+        ok.append(rec.success)
+    env = make_eval_env("static", cfg)
+    recs = [fly_episode(env, fn, seed=10_000 + k) for k in range(2)]
+    env.close()
+    res = validated[1]
+    assert res.steps == {"procgen d=0.5": steps, "static": [r.length for r in recs]}
+    assert res.success == {"procgen d=0.5": sum(ok) / 2, "static": sum(r.success for r in recs) / 2}
+
+
+def test_onnx_cannot_be_flown_as_pt():
+    with pytest.raises(ValueError, match="cannot be flown as a .pt"):
+        V.validate([GENERAL_ONNX], flown_as="pt", **SMALL)
+    with pytest.raises(ValueError, match="flown_as must be one of"):
+        V.validate([GENERAL_ONNX], flown_as="tflite", **SMALL)
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def test_cli_prints_and_writes_the_same_json(tmp_path, capsys):
+    out = tmp_path / "val.json"
+    code = cli_main(["validate", str(GENERAL_ONNX), "--episodes", "1", "--fixed-episodes", "1", "--difficulties",
+                     "0.5", "--courses", "static", "--max-steps", "60", "--out", str(out), "--no-progress"])
+    assert code == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    doc = json.loads(lines[-1])
+    assert json.loads(out.read_text()) == doc
+    assert doc["best"] == str(GENERAL_ONNX) and doc["generator_seed_base"] == 2_000_000
+    steps = doc["candidates"][0]["steps"]
+    assert list(steps) == ["procgen d=0.5", "static"] and all(len(v) == 1 and 0 < v[0] <= 60 for v in steps.values())
+    assert lines[0].startswith("general.onnx (onnx")
+
+
+def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "val.json"
+    base = ["--episodes", "1", "--fixed-episodes", "0", "--difficulties", "0.5", "--no-progress"]
+    assert cli_main(["validate", str(tmp_path / "nope.pt"), "--out", str(out), *base]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
+    assert cli_main(["validate", str(GENERAL_ONNX), "--out", str(tmp_path / "no" / "v.json"), *base]) == 2
+    assert "existing folder" in capsys.readouterr().err
+    assert cli_main(["validate", str(GENERAL_ONNX), "--noise", "loud", *base]) == 2
+    assert "--noise must be one of" in capsys.readouterr().err
+    assert cli_main(["validate", str(GENERAL_ONNX), "--episodes", "0", "--out", str(out),
+                     "--fixed-episodes", "0", "--no-progress"]) == 2
+    assert "episodes must be" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_folder_of_checkpoints_is_validated_in_name_order(tmp_path):
+    cand = tmp_path / "cand"
+    cand.mkdir()
+    for n in (1, 2):
+        shutil.copy(GENERAL_PT, cand / f"ckpt_00000{n}.pt")
+    res = V.validate([cand], episodes=1, fixed_episodes=0, difficulties=(0.5,), max_steps=40)
+    assert [Path(r.path).name for r in res] == ["ckpt_000001.pt", "ckpt_000002.pt"]
+    assert res[0].steps == res[1].steps and 0 < res[0].steps["procgen d=0.5"][0] <= 40
