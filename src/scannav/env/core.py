@@ -100,6 +100,16 @@ class TaskBatch:
             self.goal_vec = np.zeros((n, 4), dtype=np.float32)
 
     # -- queries ---------------------------------------------------------------
+    @property
+    def area_boxes_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """The course areas' boxes, world frame, metres: (lo (A, 3), hi (A, 3)), in route order."""
+        return self._area_lo, self._area_hi
+
+    @property
+    def goal_box_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """The goal region's box, world frame, metres: (lo (3,), hi (3,))."""
+        return self._goal_lo, self._goal_hi
+
     def area_index(self, pos_world_m: np.ndarray) -> np.ndarray:
         """Index of the first area containing each position (B,), -1 if none."""
         if len(self._area_lo) == 0:
@@ -199,7 +209,7 @@ class TaskBatch:
             "ep_terms": {t: v.copy() for t, v in self.ep_terms.items()},
             "rngs": [r.bit_generator.state for r in self.rngs],
             "starts": starts,
-            "next_css": [sm._next_css for sm in self.samplers],
+            "next_css": [sm.next_css for sm in self.samplers],
             "css": self.css_table.state_dict(),
             **({} if self.tracker is None else {"goal": {
                 "tracker": self.tracker.state_dict(), "rngs": [r.bit_generator.state for r in self.goal_rngs],
@@ -229,7 +239,7 @@ class TaskBatch:
         self.starts = [None if st is None else StartState(np.asarray(st["pos"], dtype=np.float64), float(st["yaw"]),
                                                           str(st["kind"]), int(st["subset"])) for st in state["starts"]]
         for sm, flag in zip(self.samplers, state["next_css"]):
-            sm._next_css = bool(flag)
+            sm.next_css = bool(flag)
         self.css_table.load_state_dict(state["css"])
         # Re-render the current frame without consuming the noise generator: the continuation must draw
         # the same noise as the uninterrupted run (the observation itself is restored by the collector).

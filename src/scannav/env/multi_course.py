@@ -153,8 +153,8 @@ class MultiCourseTask:
 
     def _set_areas(self, i: int) -> None:
         """Row i of the stacked area and goal boxes; empty rows (lo = +inf, hi = -inf) pad the area list."""
-        if len(self.tasks[i]._area_lo) > self._area_cap:
-            self._area_cap = len(self.tasks[i]._area_lo)
+        if len(self.tasks[i].area_boxes_m[0]) > self._area_cap:
+            self._area_cap = len(self.tasks[i].area_boxes_m[0])
             self._area_lo = np.full((self.n, self._area_cap, 3), np.inf)
             self._area_hi = np.full((self.n, self._area_cap, 3), -np.inf)
             self._goal_lo, self._goal_hi = np.zeros((self.n, 3)), np.zeros((self.n, 3))
@@ -162,10 +162,11 @@ class MultiCourseTask:
         else:
             rows = [i]
         for j in rows:
-            t, k = self.tasks[j], len(self.tasks[j]._area_lo)
-            self._area_lo[j, :k], self._area_lo[j, k:] = t._area_lo, np.inf
-            self._area_hi[j, :k], self._area_hi[j, k:] = t._area_hi, -np.inf
-            self._goal_lo[j], self._goal_hi[j] = t._goal_lo, t._goal_hi
+            lo, hi = self.tasks[j].area_boxes_m
+            k = len(lo)
+            self._area_lo[j, :k], self._area_lo[j, k:] = lo, np.inf
+            self._area_hi[j, :k], self._area_hi[j, k:] = hi, -np.inf
+            self._goal_lo[j], self._goal_hi[j] = self.tasks[j].goal_box_m
 
     # -- per-episode arrays (copies) --------------------------------------------------------------------------
     ep_return = property(lambda self: self.ep_return_.copy())
@@ -193,7 +194,7 @@ class MultiCourseTask:
     def end_episode(self, i: int) -> None:
         self.tasks[i].end_episode(0)
         self.stream.episode_done(bool(self._last_success[i]), set(self.specs), self.specs[i])
-        for spec in [k for k in self._kits if k not in self.stream._cache]:
+        for spec in [k for k in self._kits if not self.stream.is_cached(k)]:
             del self._kits[spec]
 
     def reset(self, i: int, start=None, waypoints=None) -> None:
@@ -203,7 +204,7 @@ class MultiCourseTask:
         if spec != self.specs[i]:
             new = self._take_task(spec)
             new.rngs[0] = old.rngs[0]  # the env's own stream of randomness goes on
-            new.samplers[0]._next_css = old.samplers[0]._next_css
+            new.samplers[0].next_css = old.samplers[0].next_css
             if new.tracker is not None:
                 new.goal_rngs[0] = old.goal_rngs[0]
             if self.specs[i] in self._kits:

@@ -74,15 +74,13 @@ class MultiCourseRenderer:
 
     def _pack(self) -> None:
         """Concatenate the cameras' packed primitive tables (the camera's own arrays, unchanged)."""
-        cams = self.cameras
-        c0 = cams[0]
-        self.count = np.array([c._primf.shape[0] for c in cams], dtype=np.int64)
+        tables = [c.kernel_tables for c in self.cameras]
+        self.count = np.array([t[0].shape[0] for t in tables], dtype=np.int64)
         self.start = np.concatenate([[0], np.cumsum(self.count)[:-1]]).astype(np.int64)
-        self.primf = np.ascontiguousarray(np.concatenate([c._primf for c in cams]))
-        self.primi = np.ascontiguousarray(np.concatenate([c._primi for c in cams]))
-        self.fcol = np.ascontiguousarray(np.concatenate([c._fcol for c in cams]))
+        self.primf, self.primi, self.fcol = (np.ascontiguousarray(np.concatenate([t[j] for t in tables]))
+                                             for j in range(3))
         # Pose-independent camera constants: equal for every camera of one CameraConfig.
-        self._consts = (c0._cam, c0._xs, c0._ys, c0._colx, c0._rowy, c0._perm)
+        self._consts = self.cameras[0].kernel_constants
         cap = int(self.count.max()) if self.n else 0
         if cap > self._cap:  # per-world work arrays sized for the largest course
             n, c = self.n, max(cap, 1)

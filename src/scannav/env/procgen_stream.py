@@ -137,6 +137,10 @@ class CourseStream:
             return ("gen", int(seed), round(d, 4), ANYWHERE)
         return ("gen", int(seed), round(d, 4))
 
+    def is_cached(self, spec: tuple) -> bool:
+        """Whether the course of ``spec`` is held (in the pool, a fixed course, or not yet pruned)."""
+        return spec in self._cache
+
     def course(self, spec: tuple) -> Course:
         """The course a spec names (generated or loaded once, then cached while in use)."""
         if spec not in self._cache:

@@ -169,6 +169,15 @@ class StartSampler:
         self._s_max = max(self.route.length_m - cfg.end_margin_m, 0.0)
         self._next_css = False  # CSS alternates: RSP first, then the worst subset, ...
 
+    @property
+    def next_css(self) -> bool:
+        """In CSS mode: whether the next draw is from the worst subset (True) or an RSP draw (False)."""
+        return self._next_css
+
+    @next_css.setter
+    def next_css(self, value: bool) -> None:
+        self._next_css = bool(value)
+
     def restart_schedule(self) -> None:
         """Restart the RSP/CSS alternation (on a seeded reset, so equal seeds give equal starts)."""
         self._next_css = False

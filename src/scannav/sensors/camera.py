@@ -186,6 +186,19 @@ class Camera:
         # Trigger compilation (or cache load) now rather than on the first step.
         self.render_one(np.zeros(3), np.eye(3))
 
+    @property
+    def kernel_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The scene as the ray-cast kernel reads it: (primitive floats (N, 8), primitive ints (N, 6), face
+        colours), for renderers that batch several cameras' scenes in one kernel call
+        (:mod:`scannav.env.multi_render`). Shared, not copied: do not write to them."""
+        return self._primf, self._primi, self._fcol
+
+    @property
+    def kernel_constants(self) -> tuple[np.ndarray, ...]:
+        """The pose-independent camera arrays the kernel reads: (mount and range, pixel ray factors x and y,
+        tile side planes x and y, tile order). Equal for every camera of one CameraConfig; do not write."""
+        return self._cam, self._xs, self._ys, self._colx, self._rowy, self._perm
+
     def _get_scratch(self, nb: int) -> _Scratch:
         s = self._scratch.get(nb)
         if s is None:
