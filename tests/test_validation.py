@@ -38,7 +38,7 @@ def test_validation_seeds_are_disjoint_from_training_the_report_and_table_1():
         assert seeds[0] == 2_000_000 and min(seeds) >= train.stop
         assert all(max(r.course_seeds()) < min(seeds) for r in report)
     fixed = [s for s in specs if not s.procgen]
-    assert [s.course for s in fixed] == ["static", "dynamic", "unknown"]
+    assert [s.course for s in fixed] == ["static", "dynamic", "unknown", "corridor", "slalom", "tiny"]
     assert all(s.episode_seed_base == 10_000 > 99 for s in specs)  # Table 1 and the report fly 0..99
     with pytest.raises(ValueError, match="episodes must be an integer"):
         V.validation_specs(False, episodes=V.MAX_VALIDATION_EPISODES + 1)

@@ -1,9 +1,9 @@
 """``scannav validate CANDIDATE...``: choose a checkpoint on validation courses (see :mod:`scannav.eval.validation`).
 
 Flies each candidate (a ``.pt`` checkpoint, an ``.onnx`` policy, or a folder of ``ckpt_*.pt``) from the
-course start with deterministic actions, on generated courses from seed 2,000,000 and on the fixed courses
-with episode seeds from 10,000: never Table 1's seeds, never the report's test courses. A ``.pt`` is flown
-from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
+course start with deterministic actions, on generated courses from seed 2,000,000 and on the shipped
+courses (static, dynamic, unknown, corridor, slalom, tiny) with episode seeds from 10,000: never Table 1's
+seeds, never the report's test courses. A ``.pt`` is flown from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
 success, and as its last line one JSON object; ``--out`` also writes that JSON (atomically).
 """
 
@@ -80,7 +80,8 @@ def register(sub) -> None:
     p.add_argument("--difficulties", type=_floats, default=DEFAULT_DIFFICULTIES,
                    help="comma-separated generator difficulties (default 0.5,1.0)")
     p.add_argument("--courses", type=_names, default=DEFAULT_FIXED_COURSES,
-                   help="comma-separated fixed courses, names or YAML paths (default static,dynamic,unknown)")
+                   help="comma-separated fixed courses, names or YAML paths "
+                        f"(default {','.join(DEFAULT_FIXED_COURSES)})")
     p.add_argument("--as", dest="flown_as", choices=FLOWN_AS, default="onnx",
                    help="fly a .pt from its ONNX export (default) or from the checkpoint")
     p.add_argument("--noise", default="off", help="camera noise profile: off (default) or kinect")

@@ -9,7 +9,8 @@ course start with deterministic actions on:
   courses ``scannav watch`` flies on a procgen run), one episode each. They are at or above ``TEST_SEED_BASE`` (10**6), which no training stream reaches,
   and above the report's test courses, which start at ``TEST_SEED_BASE`` and are at most
   :data:`MAX_VALIDATION_EPISODES` long;
-- the fixed courses (static, dynamic, unknown by default), with episode reset seeds from
+- the shipped fixed courses (static, dynamic, unknown, corridor, slalom and tiny by default), with episode
+  reset seeds from
   :data:`VALIDATION_EPISODE_SEED_BASE` (10,000); the report and Table 1 use 0..99. A goal-conditioned
   policy flies unknown with waypoints every 5 m of its route (the report's navigator row), a goal-blind
   one without.
@@ -41,8 +42,9 @@ VALIDATION_EPISODE_SEED_BASE = 10_000
 starts at 10,000)."""
 DEFAULT_DIFFICULTIES = (0.5, 1.0)
 """Generator difficulties of the default validation rows (the report's two test-course rows)."""
-DEFAULT_FIXED_COURSES = ("static", "dynamic", "unknown")
-"""Fixed courses of the default validation rows."""
+DEFAULT_FIXED_COURSES = ("static", "dynamic", "unknown", "corridor", "slalom", "tiny")
+"""Fixed courses of the default validation rows: the report's three, and the three other shipped courses,
+hand-built like a user's YAML course and flown by no generalist or navigator in training."""
 FLOWN_AS = ("onnx", "pt")
 """How a ``.pt`` candidate is flown: from its ONNX export (default) or from the checkpoint itself."""
 
