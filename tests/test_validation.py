@@ -103,6 +103,10 @@ def test_best_takes_the_highest_mean_and_the_first_of_equals():
     assert V.best([a, b]).path == "a" and V.best([a, b, c]).path == "c"
     with pytest.raises(ValueError, match="no results"):
         V.best([])
+    goal = V.CandidateResult("g", "onnx", {"x": 0.0, "unknown, 5 m waypoints": 1.0})
+    with pytest.raises(ValueError, match="different rows"):
+        V.best([a, goal])
+    assert [r.path for r in V.best_by_rows([a, goal, c])] == ["c", "g"]
 
 
 # --------------------------------------------------------------------------- flights
@@ -163,7 +167,7 @@ def test_cli_prints_and_writes_the_same_json(tmp_path, capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     doc = json.loads(lines[-1])
     assert json.loads(out.read_text()) == doc
-    assert doc["best"] == str(GENERAL_ONNX) and doc["generator_seed_base"] == 2_000_000
+    assert doc["best"] == [str(GENERAL_ONNX)] and doc["generator_seed_base"] == 2_000_000
     steps = doc["candidates"][0]["steps"]
     assert list(steps) == ["procgen d=0.5", "static"] and all(len(v) == 1 and 0 < v[0] <= 60 for v in steps.values())
     assert lines[0].startswith("general.onnx (onnx")

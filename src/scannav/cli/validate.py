@@ -4,7 +4,8 @@ Flies each candidate (a ``.pt`` checkpoint, an ``.onnx`` policy, or a folder of 
 course start with deterministic actions, on generated courses from seed 2,000,000 and on the shipped
 courses (static, dynamic, unknown, corridor, slalom, tiny) with episode seeds from 10,000: never Table 1's
 seeds, never the report's test courses. A ``.pt`` is flown from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
-success, and as its last line one JSON object; ``--out`` also writes that JSON (atomically).
+success (one per kind when goal-blind and goal-conditioned candidates are mixed: they fly different rows),
+and as its last line one JSON object; ``--out`` also writes that JSON (atomically).
 """
 
 from __future__ import annotations
@@ -56,9 +57,10 @@ def cmd_validate(args) -> int:
     finally:
         if progress is not None:
             progress.close()
-    top = V.best(results)
-    print(f"best: {top.path} (mean {100 * top.mean:.1f}%)")
-    doc = {"candidates": [r.to_dict() for r in results], "best": top.path, "noise": args.noise,
+    tops = V.best_by_rows(results)  # goal-blind and goal-conditioned candidates fly different rows
+    for top in tops:
+        print(f"best: {top.path} (mean {100 * top.mean:.1f}% over {', '.join(top.success)})")
+    doc = {"candidates": [r.to_dict() for r in results], "best": [t.path for t in tops], "noise": args.noise,
            "generator_seed_base": V.VALIDATION_SEED_BASE, "episode_seed_base": V.VALIDATION_EPISODE_SEED_BASE}
     text = json.dumps(doc)
     if out is not None:

@@ -191,7 +191,21 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
 
 
 def best(results: Sequence[CandidateResult]) -> CandidateResult:
-    """The candidate with the highest mean success (the first of equals); ValueError for none."""
+    """The candidate with the highest mean success (the first of equals). ValueError for none, or for
+    candidates flown on different rows (a goal-blind and a goal-conditioned one): their means do not compare."""
     if not results:
         raise ValueError("validation: no results to choose from")
+    rows = {tuple(r.success) for r in results}
+    if len(rows) > 1:
+        raise ValueError(f"validation: the candidates were flown on different rows {sorted(rows)}; "
+                         "choose among those of one kind (best_by_rows)")
     return max(results, key=lambda r: r.mean)  # max keeps the first of equal keys
+
+
+def best_by_rows(results: Sequence[CandidateResult]) -> list[CandidateResult]:
+    """:func:`best` of each group of candidates flown on the same rows, in order of each group's first member
+    (one group unless goal-blind and goal-conditioned candidates are mixed)."""
+    groups: dict[tuple[str, ...], list[CandidateResult]] = {}
+    for r in results:
+        groups.setdefault(tuple(r.success), []).append(r)
+    return [best(g) for g in groups.values()]
