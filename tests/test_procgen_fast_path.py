@@ -31,7 +31,7 @@ class _PerEnvTask(MultiCourseTask):
     def _take_task(self, spec):
         return self._new_task(spec)
 
-    def render(self, idx=None, with_ids=False):
+    def render_frames(self, idx=None):
         sel = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.int64)
         if len(sel) == 0:
             return

@@ -12,6 +12,8 @@ from .rewards import RewardConfig
 from .starts import StartConfig
 
 OBS_MODES = ("depth", "rgb", "rgbd")
+MAX_FRAME_STACK = 4
+"""Largest ``EnvConfig.frame_stack``: 4 frames span 1.5 s at the 2 Hz action rate (DQN's stack of 4)."""
 
 
 @dataclass(frozen=True)
@@ -41,9 +43,17 @@ class EnvConfig:
     :mod:`scannav.env.goal`). Off by default: the paper's SCAN sees RGB-D only (§3)."""
     goal: GoalConfig = field(default_factory=GoalConfig)
     """Waypoints, reach radius, distance clip and noise of the goal observation (used only with ``goal_obs``)."""
+    frame_stack: int = 1
+    """Frames per image key, 1..4, newest first: ``rgb`` gets 3k channels (0:3 the current frame, 3:6 the one
+    before, ...), ``depth`` k channels (0 the current). Beyond the paper (its SCAN sees one frame, §3): with
+    k > 1 the direction of moving walls and nets becomes observable. 1 = the paper's observation, exactly."""
 
     def __post_init__(self) -> None:
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"EnvConfig.obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"EnvConfig.max_steps must be >= 1 or None, got {self.max_steps}")
+        k = self.frame_stack
+        # bool is an int subclass: True would silently mean 1 frame.
+        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_FRAME_STACK:
+            raise ValueError(f"EnvConfig.frame_stack must be an int in [1, {MAX_FRAME_STACK}], got {k!r}")

@@ -13,6 +13,11 @@ body-frame goal vector of the observation key ``goal``. Its optional noise comes
 from per-env generators of its own, so that switching ``goal_obs`` off leaves
 every other random stream, and so every seeded result, exactly as before.
 Success stays the course's goal region (paper §3); the waypoints only guide.
+
+With ``EnvConfig.frame_stack`` = k > 1 the image keys hold the last k observed
+frames, newest first (:mod:`scannav.env.frame_stack`): reset fills the history
+with the reset frame, each step shifts it by one and writes the new frame. With
+k = 1 no history exists and every array, space and checkpoint is as before.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from ..world.route import Route
 from ..world.world import WorldBatch
 from . import rewards as R
 from .config import EnvConfig
+from .frame_stack import FrameStack, check_stack_state
 from .goal import GOAL_KEY, WaypointTracker, first_waypoint_ahead, goal_observation, route_waypoints
 from .noise import apply_noise
 from .starts import CSSTable, StartSampler, StartState
@@ -60,9 +66,11 @@ class TaskBatch:
 
     def __init__(self, course: Course, cfg: EnvConfig, n: int, css_table: CSSTable | None = None, *,
                  camera: Camera | None = None, route: Route | None = None,
-                 detector: ObstacleDetector | None = None):
+                 detector: ObstacleDetector | None = None, stack_frames: bool = True):
         """``camera``, ``route`` and ``detector`` may be passed in, already built for this course and config
-        (they hold no per-episode state), so that tasks can share them."""
+        (they hold no per-episode state), so that tasks can share them. ``stack_frames`` False: keep no frame
+        history even with ``cfg.frame_stack`` > 1 (a caller that renders and stacks the frames itself, as
+        :class:`~scannav.env.multi_course.MultiCourseTask` does, and never calls :meth:`render`)."""
         if n < 1:
             raise ValueError(f"n must be >= 1, got {n}")
         self.course, self.cfg, self.n = course, cfg, n
@@ -88,6 +96,10 @@ class TaskBatch:
         self.ep_terms = {t: np.zeros(n) for t in R.TERMS}
         self.ep_path_m = np.zeros(n)
         self.frame = None
+        cam = cfg.world.camera
+        self.frames: FrameStack | None = (FrameStack(n, cfg.frame_stack, cam.height_px, cam.width_px)
+                                          if cfg.frame_stack > 1 and stack_frames else None)
+        """The last ``frame_stack`` observed frames (None with frame_stack = 1 or ``stack_frames`` False)."""
         # The goal observation (only with goal_obs: nothing is built or drawn otherwise).
         self.tracker: WaypointTracker | None = None
         if cfg.goal_obs:
@@ -154,6 +166,8 @@ class TaskBatch:
             start = self.samplers[i].sample(rng, self.world.mover_offsets_m()[i])
         self.world.reset(i, start.pos_world_m, start.yaw_rad, rng, randomize_movers=False)
         self.starts[i] = start
+        if self.frames is not None:  # the episode's first render fills the whole history
+            self.frames.restart(i)
         pos = self.world.pos_world_m[i : i + 1]
         self.progress_m[i] = self._potential(pos)[0]
         self.best_area[i] = self.area_index(pos)[0]
@@ -214,6 +228,8 @@ class TaskBatch:
             **({} if self.tracker is None else {"goal": {
                 "tracker": self.tracker.state_dict(), "rngs": [r.bit_generator.state for r in self.goal_rngs],
                 "vec": self.goal_vec.copy()}}),
+            # Only with a history: a frame_stack = 1 state keeps exactly its keys.
+            **({} if self.frames is None else {"frame_stack": self.frames.state_dict()}),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -223,6 +239,7 @@ class TaskBatch:
         if ("goal" in state) != (self.tracker is not None):
             raise ValueError(f"env state was saved with goal_obs = {'goal' in state}, this env has goal_obs = "
                              f"{self.tracker is not None}")
+        check_stack_state(state, self.frames)
         if self.tracker is not None:
             self.tracker.load_state_dict(state["goal"]["tracker"])
             for r, st in zip(self.goal_rngs, state["goal"]["rngs"]):
@@ -246,6 +263,8 @@ class TaskBatch:
         saved = self.rngs[0].bit_generator.state
         self.render()
         self.rngs[0].bit_generator.state = saved
+        if self.frames is not None:  # after the re-render: the saved history holds the frames as observed
+            self.frames.load_state_dict(state["frame_stack"])
 
     def _potential(self, pos_world_m: np.ndarray) -> np.ndarray:
         """Motivation potential (metres of route progress, less the off-route penalty) per position."""
@@ -268,11 +287,15 @@ class TaskBatch:
         else:
             self.frame.depth_m[idx] = frame.depth_m
             self.frame.rgb[idx] = frame.rgb
+        if self.frames is not None:
+            self.frames.record(sel, frame.depth_m, frame.rgb)
         return self.frame
 
     def step(self, actions: np.ndarray) -> StepOut:
         """Advance all envs one high-level action; the caller resets finished envs."""
         res = self.world.step(actions)  # validates actions; raises before changing anything
+        if self.frames is not None:  # every frame one action older; render() writes the new one
+            self.frames.shift()
         frame = self.render()
         det = self.detector.detect_batch(frame.depth_m, self.world.rot_world_body, rng=self.rngs[0])
         return self.score(res, np.asarray(det.collision, dtype=bool), np.asarray(det.min_distance_m, dtype=np.float64))
@@ -311,10 +334,14 @@ class TaskBatch:
         f = self.frame
         sel = slice(None) if i is None else i
         out = {}
+        if self.frames is not None:
+            rgb, depth = self.frames.observation(sel)
+        else:
+            rgb, depth = f.rgb[sel], f.depth_m[sel][..., None]
         if self.cfg.obs_mode in ("rgb", "rgbd"):
-            out["rgb"] = f.rgb[sel]
+            out["rgb"] = rgb
         if self.cfg.obs_mode in ("depth", "rgbd"):
-            out["depth"] = f.depth_m[sel][..., None]
+            out["depth"] = depth
         if self.tracker is not None:
             out[GOAL_KEY] = self.goal_vec[sel].copy()
         return out

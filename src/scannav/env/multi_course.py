@@ -16,6 +16,12 @@ per-step work runs once for the whole batch, as in the single-course vector env:
 
 Only the flight (one small kernel per course: each course has its own collision scene) and the start
 sampling stay per sub-env.
+
+With ``EnvConfig.frame_stack`` > 1 the frame history of every sub-env is one batch
+:class:`~scannav.env.frame_stack.FrameStack` here, fed by the same protocol as a TaskBatch's
+(restart on reset, shift per step, record after each render), so it stacks exactly as a
+TaskBatch does; the sub-tasks keep none (a course change happens only at a reset, which
+restarts the history anyway).
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from ..world.route import Route, RouteStack
 from . import rewards as R
 from .config import EnvConfig
 from .core import GOAL_RNG_TAG, StepOut, TaskBatch
+from .frame_stack import FrameStack, check_stack_state
 from .goal import GOAL_KEY, goal_observation
 from .multi_render import MultiCourseRenderer
 from .noise import NoiseConfig, apply_noise_frames
@@ -94,6 +101,9 @@ class MultiCourseTask:
         self._movers = np.zeros(n, dtype=np.int64)  # movers of each sub-env's course
         self.depth_m = np.full((n, cam.height_px, cam.width_px), cam.max_range_m, np.float32)
         self.rgb = np.zeros((n, cam.height_px, cam.width_px, 3), np.uint8)
+        self.frames: FrameStack | None = (FrameStack(n, cfg.frame_stack, cam.height_px, cam.width_px)
+                                          if cfg.frame_stack > 1 else None)
+        """Every sub-env's last ``frame_stack`` observed frames (None with frame_stack = 1)."""
         self.specs = [self.stream.draw() for _ in range(n)]
         self.tasks: list[TaskBatch] = [None] * n  # type: ignore[list-item]
         for i, s in enumerate(self.specs):
@@ -117,8 +127,9 @@ class MultiCourseTask:
 
     def _new_task(self, spec: tuple) -> TaskBatch:
         kit = self._kit(spec)
+        # The frames are rendered and stacked here, for the whole batch: the sub-task keeps no history.
         return TaskBatch(self.stream.course(spec), self.cfg, 1, self.css_table, camera=kit.camera,
-                         route=kit.route, detector=self.detector)
+                         route=kit.route, detector=self.detector, stack_frames=False)
 
     def _take_task(self, spec: tuple) -> TaskBatch:
         """A sub-task for ``spec``: one left by a sub-env that moved on, else a new one. A reused one is
@@ -214,6 +225,8 @@ class MultiCourseTask:
         if self.pcfg.noise_randomisation:
             self.noise[i] = random_noise(self._noise_rng, self.pcfg.noise_prob)
         self.tasks[i].reset(0, start, waypoints)
+        if self.frames is not None:  # the episode's first render fills the whole history
+            self.frames.restart(i)
 
     # -- stepping -----------------------------------------------------------------------------------------
     def _mover_offsets(self, sel: np.ndarray) -> np.ndarray:
@@ -225,8 +238,19 @@ class MultiCourseTask:
         return offs
 
     def render(self, idx: np.ndarray | None = None, with_ids: bool = False) -> None:
-        """Render the frames of envs ``idx`` (default: all) in one kernel call, then their noise in one call.
-        (``with_ids`` is accepted for TaskBatch's interface; primitive ids are not kept here.)"""
+        """Render the frames of envs ``idx`` (default: all) (:meth:`render_frames`), then add them to the frame
+        history (with frame_stack > 1). (``with_ids`` is accepted for TaskBatch's interface; primitive ids are
+        not kept here.)"""
+        sel = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.int64)
+        if len(sel) == 0:
+            return
+        self.render_frames(idx)
+        if self.frames is not None:
+            self.frames.record(sel, self.depth_m[sel], self.rgb[sel])
+
+    def render_frames(self, idx: np.ndarray | None = None) -> None:
+        """Render the frames of envs ``idx`` (default: all) into :attr:`depth_m` / :attr:`rgb` in one kernel
+        call, then their noise in one call."""
         sel = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.int64)
         if len(sel) == 0:
             return
@@ -247,6 +271,8 @@ class MultiCourseTask:
 
     def step(self, actions: np.ndarray) -> StepOut:
         res = [t.world.step(actions[i:i + 1]) for i, t in enumerate(self.tasks)]
+        if self.frames is not None:  # every frame one action older; render() writes the new one
+            self.frames.shift()
         self.render()
         det = self.detector.detect_batch(self.depth_m, self.world.rot_world_body.copy(), rng=self._det_rng)
         coll = np.asarray(det.collision, dtype=bool)
@@ -302,10 +328,14 @@ class MultiCourseTask:
     def observation(self, i: int | slice | None = None) -> dict[str, np.ndarray]:
         sel = slice(None) if i is None else i
         out = {}
+        if self.frames is not None:
+            rgb, depth = self.frames.observation(sel)
+        else:
+            rgb, depth = self.rgb[sel], self.depth_m[sel][..., None]
         if self.cfg.obs_mode in ("rgb", "rgbd"):
-            out["rgb"] = self.rgb[sel]
+            out["rgb"] = rgb
         if self.cfg.obs_mode in ("depth", "rgbd"):
-            out["depth"] = self.depth_m[sel][..., None]
+            out["depth"] = depth
         if self.cfg.goal_obs:  # each sub-task's own waypoints on its own course
             out[GOAL_KEY] = self.goal_vec[sel].copy()
         return out
@@ -316,11 +346,13 @@ class MultiCourseTask:
                 "tasks": [t.state_dict() for t in self.tasks], "noise": [asdict(c) for c in self.noise],
                 "rngs": {k: getattr(self, k).bit_generator.state for k in ("_det_rng", "_pix_rng", "_noise_rng")},
                 "frames": {"depth_m": self.depth_m.copy(), "rgb": self.rgb.copy()},
-                "last_success": self._last_success.copy()}
+                "last_success": self._last_success.copy(),
+                **({} if self.frames is None else {"frame_stack": self.frames.state_dict()})}
 
     def load_state_dict(self, state: dict) -> None:
         if int(state["n"]) != self.n:
             raise ValueError(f"env state is for {state['n']} envs, this batch has {self.n}")
+        check_stack_state(state, self.frames)
         self.stream.load_state_dict(state["stream"])
         self.specs = [_spec(s) for s in state["specs"]]
         for kit in self._kits.values():
@@ -335,3 +367,5 @@ class MultiCourseTask:
         self.depth_m[...] = np.asarray(state["frames"]["depth_m"])
         self.rgb[...] = np.asarray(state["frames"]["rgb"])
         self._last_success = np.asarray(state["last_success"], dtype=bool).copy()
+        if self.frames is not None:
+            self.frames.load_state_dict(state["frame_stack"])

@@ -21,14 +21,15 @@ from .starts import CSSTable, StartState
 
 
 def make_spaces(cfg: EnvConfig) -> tuple[spaces.Dict, spaces.Box]:
-    """Observation and action spaces for a config (shared with the vector env)."""
+    """Observation and action spaces for a config (shared with the vector env). With ``frame_stack`` = k the
+    image keys carry k frames, newest first: ``rgb`` 3k channels, ``depth`` k channels."""
     cam = cfg.world.camera
-    h, w = cam.height_px, cam.width_px
+    h, w, k = cam.height_px, cam.width_px, cfg.frame_stack
     obs = {}
     if cfg.obs_mode in ("rgb", "rgbd"):
-        obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+        obs["rgb"] = spaces.Box(0, 255, (h, w, 3 * k), np.uint8)
     if cfg.obs_mode in ("depth", "rgbd"):
-        obs["depth"] = spaces.Box(0.0, np.float32(cam.max_range_m), (h, w, 1), np.float32)
+        obs["depth"] = spaces.Box(0.0, np.float32(cam.max_range_m), (h, w, k), np.float32)
     if cfg.goal_obs:  # body-frame unit vector to the target + distance (m), clipped (env/goal.py)
         low, high = goal_space_bounds(cfg.goal.distance_limit_m(cam.max_range_m))
         obs[GOAL_KEY] = spaces.Box(low, high, (4,), np.float32)
@@ -112,6 +113,14 @@ class ScanNavEnv(gym.Env):
     (1.0 m) of it, and the last waypoint stays the target. Optional Gaussian
     noise (``goal.direction_noise_std``, ``goal.distance_noise_std_m``) is drawn
     from goal generators of its own, seeded with the env.
+
+    With ``frame_stack`` = k > 1 (off by default, beyond the paper: its SCAN
+    sees one frame) the image keys keep their names and carry the last k
+    observed frames, newest first: ``rgb`` ``(H, W, 3k)`` (channels 0:3 the
+    current frame, 3:6 the one an action before, ...), ``depth`` ``(H, W, k)``
+    (channel 0 the current frame). A reset fills every slot with the reset
+    frame; each step shifts the history by one frame. A single frame cannot tell
+    which way a moving wall or net slides (0.5 m per action); k frames can.
 
     ## Rewards
     The sum of four named terms, each reported as ``info["reward/<term>"]``
