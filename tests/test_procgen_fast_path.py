@@ -94,6 +94,8 @@ CASES = {
                        ProcgenEnvConfig(pool_size=4, refresh_every_episodes=2, goal_anywhere_prob=0.4,
                                         noise_randomisation=True, mix_courses=("dynamic",), mix_prob=0.2,
                                         curriculum=True, curriculum_window=5)),
+    "frame_stack": (EnvConfig(obs_mode="rgbd", frame_stack=2),
+                    ProcgenEnvConfig(pool_size=4, refresh_every_episodes=3, noise_randomisation=True)),
 }
 
 
@@ -123,6 +125,8 @@ def test_batched_path_equals_the_per_env_path_and_checkpoints_cross_load(case):
     assert ends > 2 * n  # many resets, so many course changes were exercised
     if cfg.goal_obs:
         assert GOAL_KEY in a[0]
+    if cfg.frame_stack > 1:
+        assert a[0]["rgb"].shape[-1] == 3 * cfg.frame_stack and "frame_stack" in sf
 
 
 def test_route_stack_rows_equal_each_route():
