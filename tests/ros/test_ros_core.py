@@ -246,3 +246,50 @@ def test_core_with_the_detector_runs_numba_on_one_thread(tiny):
     t.start()
     t.join()
     assert seen and all(n == 1 for n in seen), seen
+
+
+class Stacked(Scripted):
+    """A policy trained on the last 3 frames (EnvConfig.frame_stack = 3)."""
+
+    frame_stack = 3
+
+
+def test_frame_stack_policy_gets_the_rolling_buffer_refilled_after_a_hold(tiny):
+    """Slot 0 is the frame a single-frame policy gets at the same decision; slot j + 1 is slot j of the
+    decision before; the first decision, and the first after a hold, have every slot equal."""
+    k, drift = 3, lambda t: pose_at(1.0 + 0.2 * t, yaw=0.1 * t)
+    images = lambda t: t <= 1.0 + 1e-9 or t >= 1.6  # noqa: E731  (a stale camera holds in between)
+    one, many = Scripted(), Stacked()
+    c1 = run(PolicyCore(one, CoreConfig(rate_hz=5.0)), Feeder(tiny), 0.0, 2.4, drift, images)
+    core = PolicyCore(many, CoreConfig(rate_hz=5.0))
+    ck = run(core, Feeder(tiny), 0.0, 2.4, drift, images)
+    assert core.frame_stack == k and [c.mode for _, c in c1] == [c.mode for _, c in ck]
+    flown = [c.mode == FLY for _, c in ck]
+    assert HOLD in [c.mode for _, c in ck] and len(many.seen) == sum(flown) >= 8
+    slot = lambda o, key, j: o[key][..., (3 if key == "rgb" else 1) * j:(3 if key == "rgb" else 1) * (j + 1)]  # noqa: E731
+    # A decision starts a fresh history when it is the first or follows a hold.
+    fresh = [i == 0 or not ck[i - 1][1].mode == FLY for i, (_, c) in enumerate(ck) if c.mode == FLY]
+    assert fresh.count(True) == 2
+    for n, (o1, ok) in enumerate(zip(one.seen, many.seen)):
+        assert ok["rgb"].shape == (64, 64, 9) and ok["depth"].shape == (64, 64, 3)
+        for key in ("rgb", "depth"):
+            assert slot(ok, key, 0).tobytes() == o1[key].tobytes()
+            for j in range(k - 1):
+                want = slot(ok, key, 0) if fresh[n] else slot(many.seen[n - 1], key, j)
+                assert slot(ok, key, j + 1).tobytes() == want.tobytes()
+        if not fresh[n]:
+            assert slot(ok, "depth", 0).tobytes() != slot(ok, "depth", 1).tobytes()  # the drone moved
+
+
+def test_frame_stack_policy_smoke_test_feeds_stacked_blanks():
+    from scannav.ros.policy import policy_frame_stack, smoke_test
+
+    class Checks(Stacked):
+        def act(self, obs):
+            assert obs["rgb"].shape == (64, 64, 9) and obs["depth"].shape == (64, 64, 3)
+            return super().act(obs)
+
+    smoke_test(Checks(), (64, 64), "stacked")
+    assert policy_frame_stack(Scripted()) == 1
+    with pytest.raises(ValueError, match="frame_stack"):
+        policy_frame_stack(type("Bad", (Scripted,), {"frame_stack": 0})())

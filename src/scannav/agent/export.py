@@ -12,6 +12,9 @@ normalisation inside the graph, so a consumer feeds the env's raw observations:
   :class:`~scannav.agent.networks.ObsPreprocessor` does (RGB / 255, depth /
   range clamped to [0, 1]), with the scale factors folded into the first
   convolution's weights (see :class:`_PolicyMeanGraph`);
+  a frame-stacking policy (``EnvConfig.frame_stack`` = k > 1) takes ``rgb``
+  (B, H, W, 3k) and ``depth`` (B, H, W, k), newest frame first, and its
+  metadata records ``frame_stack`` (absent: one frame);
 * for a goal-conditioned policy (the navigator, issue 17) one more input,
   ``goal`` float32 (B, 4): the env's goal vector, the body-frame unit vector
   to the current target and the distance in metres, raw (the graph divides
@@ -95,8 +98,9 @@ class _PolicyMeanGraph(nn.Module):
             self.goal_scale = None
         self.trunk = copy.deepcopy(model.policy.trunk)  # conv1 rescaled below; the model itself is untouched
         self.mean_head = model.policy.mean_head
-        scale = [float(pre.rgb_scale)] * 3 if "rgb" in keys else []
-        scale += [float(pre.depth_scale)] if "depth" in keys else []  # channel order of ObsPreprocessor
+        k = pre.frame_stack  # k stacked frames: 3k rgb channels, then k depth channels
+        scale = [float(pre.rgb_scale)] * 3 * k if "rgb" in keys else []
+        scale += [float(pre.depth_scale)] * k if "depth" in keys else []  # channel order of ObsPreprocessor
         with torch.no_grad():
             self.trunk.conv1.weight.mul_(torch.tensor(scale, dtype=torch.float32)[None, :, None, None])
         self.max_range_m = 1.0 / float(pre.depth_scale)
@@ -248,6 +252,8 @@ def _metadata(policy: LoadedPolicy) -> dict[str, str]:
         "train_config": policy.train_config.to_dict() if policy.train_config is not None else None,
         "run_config": policy.run_config or {}, "counters": policy.counters or {},
     }
+    if spec.frame_stack > 1:  # only then: a single-frame export's metadata stays what older scannav wrote
+        values["frame_stack"] = spec.frame_stack
     try:
         return {META_PREFIX + k: json.dumps(v, default=_json_default, sort_keys=True) for k, v in values.items()}
     except (TypeError, ValueError) as e:

@@ -16,7 +16,9 @@ Where the observation description comes from, in order:
 3. the network weights themselves: the first convolution's input channels give the
    keys (1 = depth, 3 = rgb, 4 = rgbd), the depth-scale buffer gives the range and
    the fully connected layer's width gives the number of feature cells after the
-   two stride-2 convolutions (the image size up to that stride).
+   two stride-2 convolutions (the image size up to that stride). Frame stacks
+   (``EnvConfig.frame_stack`` = k) multiply the channels by k; where that is
+   ambiguous (3 = rgb or a 3-frame depth stack, 4, 12) one frame is assumed.
 
 Actions: deterministic = the Gaussian mean; stochastic = mean + std * noise with the
 noise drawn from a passed ``numpy.random.Generator``. Both are clipped to [-1, 1].
@@ -43,6 +45,18 @@ PolicyFn = Callable[[dict, dict], np.ndarray]
 
 ACTION_DIM = 3
 _CHANNELS_TO_KEYS = {1: ("depth",), 3: ("rgb",), 4: ("rgb", "depth")}
+_STACKED_CHANNELS = {2: (("depth",), 2), 6: (("rgb",), 2), 8: (("rgb", "depth"), 2), 9: (("rgb",), 3),
+                     16: (("rgb", "depth"), 4)}
+"""conv1 input channels -> (keys, frames) of frame stacks that no single-frame policy has and no other
+stack shares (3, 4 and 12 are ambiguous: read as one frame, or refused; the run config says k exactly)."""
+
+
+def _frame_stack_of_config(d: dict[str, Any]) -> int:
+    """``frame_stack`` of a run config's observation_space or env block (absent: 1, every older run)."""
+    k = d.get("frame_stack", 1)
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise CheckpointError(f"run config: frame_stack must be an int >= 1, got {k!r}")
+    return k
 
 
 def _spec_from_run_config(run_config: dict[str, Any], network: NetworkConfig | None = None) -> ObsSpec | None:
@@ -52,7 +66,8 @@ def _spec_from_run_config(run_config: dict[str, Any], network: NetworkConfig | N
         h, w = int(d["height_px"]), int(d["width_px"])
         goal_m = d.get("goal_max_distance_m")  # absent: a goal-blind policy (and every older checkpoint)
         return ObsSpec(keys, h, w, trunk_cells(h, w, network), d.get("max_range_m"), has_goal=goal_m is not None,
-                       goal_max_distance_m=None if goal_m is None else float(goal_m))
+                       goal_max_distance_m=None if goal_m is None else float(goal_m),
+                       frame_stack=_frame_stack_of_config(d))
     env = run_config.get("env")
     if isinstance(env, dict) and "obs_mode" in env:
         keys = {"depth": ("depth",), "rgb": ("rgb",), "rgbd": ("rgb", "depth")}.get(env["obs_mode"])
@@ -66,7 +81,7 @@ def _spec_from_run_config(run_config: dict[str, Any], network: NetworkConfig | N
                 goal = env.get("goal") if isinstance(env.get("goal"), dict) else {}
                 goal_m = float(goal["max_distance_m"]) if goal.get("max_distance_m") is not None else cam_range_m
             return ObsSpec(keys, h, w, trunk_cells(h, w, network), rng, has_goal=goal_m is not None,
-                           goal_max_distance_m=goal_m)
+                           goal_max_distance_m=goal_m, frame_stack=_frame_stack_of_config(env))
     return None
 
 
@@ -77,10 +92,13 @@ def _spec_from_weights(model_state: dict[str, Any], where: str) -> ObsSpec:
         depth_scale = float(model_state["policy.pre.depth_scale"])
     except KeyError as e:
         raise CheckpointError(f"checkpoint {where}: model state lacks {e.args[0]!r} (not a SCAN ActorCritic)") from None
-    keys = _CHANNELS_TO_KEYS.get(int(conv1.shape[1]))
+    keys, frames = _CHANNELS_TO_KEYS.get(int(conv1.shape[1])), 1
+    if keys is None and int(conv1.shape[1]) in _STACKED_CHANNELS:
+        keys, frames = _STACKED_CHANNELS[int(conv1.shape[1])]
     if keys is None:
         raise CheckpointError(f"checkpoint {where}: first convolution has {conv1.shape[1]} input channels; "
-                              "expected 1 (depth), 3 (rgb) or 4 (rgbd)")
+                              "expected 1 (depth), 3 (rgb) or 4 (rgbd) per frame, and no run config says how "
+                              "many frames are stacked")
     c2 = int(model_state["policy.trunk.conv2.weight"].shape[0])
     goal_scale = model_state.get("policy.pre.goal_scale")  # only goal-conditioned networks have it
     goal_m = None
@@ -93,7 +111,8 @@ def _spec_from_weights(model_state: dict[str, Any], where: str) -> ObsSpec:
     if flat % c2:
         raise CheckpointError(f"checkpoint {where}: fc width {flat} is not a multiple of conv2 channels {c2}")
     rng = 1.0 / depth_scale if "depth" in keys and depth_scale > 0 else None
-    return ObsSpec(keys, None, None, flat // c2, rng, has_goal=goal_m is not None, goal_max_distance_m=goal_m)
+    return ObsSpec(keys, None, None, flat // c2, rng, has_goal=goal_m is not None, goal_max_distance_m=goal_m,
+                   frame_stack=frames)
 
 
 @dataclass
@@ -150,7 +169,7 @@ class LoadedPolicy:
                 raise ValueError(f"observation lacks key {k!r} that policy {self.name} needs (has {sorted(obs)})")
             shape = np.shape(obs[k])
             hwc = shape[1:] if batched else shape
-            want_c = 3 if k == "rgb" else 1
+            want_c = self.spec.channels(k)
             if len(hwc) != 3 or hwc[2] != want_c or (
                     self.spec.height_px is not None and hwc[:2] != (self.spec.height_px, self.spec.width_px)):
                 want = f"({self.spec.height_px}, {self.spec.width_px}, {want_c})" if self.spec.height_px \

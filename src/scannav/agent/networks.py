@@ -23,6 +23,12 @@ buffer too) and concatenate it with the flattened conv features as the input of
 the 256-unit layer. The conv trunks are the paper's. A space without ``goal``
 gives exactly the paper's networks: the same parameters, buffers, shapes and
 draws from torch's RNG at initialisation, so older checkpoints load unchanged.
+
+Frame stacks (``EnvConfig.frame_stack`` = k, beyond the paper): ``rgb`` then
+has 3k channels and ``depth`` k (the last k frames, newest first), the same k
+for both keys; only the first convolution's input channels change (4k for
+RGB-D, rgb channels first, then depth, as for one frame). k = 1 gives exactly
+the networks above.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
+from ..env.frame_stack import frame_stack_of  # numpy only
 from ..env.goal import GOAL_DIM, GOAL_KEY, goal_box_clip_m  # numpy only
 from .config import NetworkConfig
 
@@ -63,17 +70,14 @@ class ObsPreprocessor(nn.Module):
         hw = None
         channels = 0
         rgb_scale, depth_scale = 1.0 / 255.0, 1.0
+        self.frame_stack = frame_stack_of(observation_space)
+        """Frames per image key (1: the paper's single frame)."""
         for key in self.keys:
             box = observation_space.spaces[key]
-            if not isinstance(box, spaces.Box) or len(box.shape) != 3:
-                raise ValueError(f"observation_space['{key}'] must be a Box of shape (H, W, C), got {box}")
-            want_c = 3 if key == "rgb" else 1
-            if box.shape[2] != want_c:
-                raise ValueError(f"observation_space['{key}'] must have {want_c} channel(s), got shape {box.shape}")
             if hw is not None and box.shape[:2] != hw:
                 raise ValueError(f"observation_space: 'rgb' and 'depth' sizes differ: {hw} vs {box.shape[:2]}")
             hw = box.shape[:2]
-            channels += want_c
+            channels += box.shape[2]
             if key == "depth":
                 max_range_m = float(np.max(box.high))
                 if not (math.isfinite(max_range_m) and max_range_m > 0):

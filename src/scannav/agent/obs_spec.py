@@ -10,6 +10,10 @@ A goal-conditioned policy (the navigator, issue 17) also reads the key
 ``goal`` (:mod:`scannav.env.goal`): :attr:`ObsSpec.has_goal` says so and
 :attr:`ObsSpec.goal_max_distance_m` records its distance clip. The check of an
 env against a policy fails when one has the goal and the other not.
+
+A frame-stacking policy (``EnvConfig.frame_stack`` = k > 1) reads the last k
+frames per image key (``rgb`` 3k channels, ``depth`` k): :attr:`ObsSpec.frame_stack`
+records k, and the check fails when the env stacks another number of frames.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from typing import Any, NoReturn
 import numpy as np
 from gymnasium import spaces
 
+from ..env.frame_stack import FRAME_CHANNELS, frame_stack_of  # numpy only
 from ..env.goal import GOAL_DIM, GOAL_KEY, goal_box_clip_m, goal_space_bounds  # numpy only
 from .config import NetworkConfig
 
@@ -63,10 +68,18 @@ class ObsSpec:
     goal_max_distance_m: float | None = None
     """The distance clip of that goal, metres (the goal Box's ``high[3]``); None without a goal, or when
     unknown (a foreign ONNX graph with a ``goal`` input), in which case it is not checked."""
+    frame_stack: int = 1
+    """Frames per image key, newest first (``EnvConfig.frame_stack``): ``rgb`` has 3k channels, ``depth`` k."""
 
     def __post_init__(self) -> None:
         if self.goal_max_distance_m is not None and not self.has_goal:
             raise ValueError(f"ObsSpec: goal_max_distance_m={self.goal_max_distance_m} given without has_goal")
+        if isinstance(self.frame_stack, bool) or not isinstance(self.frame_stack, int) or self.frame_stack < 1:
+            raise ValueError(f"ObsSpec: frame_stack must be an int >= 1, got {self.frame_stack!r}")
+
+    def channels(self, key: str) -> int:
+        """Channels of image key ``key`` ("rgb" or "depth") in this spec's observations: per frame x frames."""
+        return FRAME_CHANNELS[key] * self.frame_stack
 
     @property
     def input_keys(self) -> tuple[str, ...]:
@@ -90,22 +103,25 @@ class ObsSpec:
             h, w = stride * side, stride * (self.cells // side)
         sp: dict[str, spaces.Box] = {}
         if "rgb" in self.keys:
-            sp["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+            sp["rgb"] = spaces.Box(0, 255, (h, w, self.channels("rgb")), np.uint8)
         if "depth" in self.keys:
-            sp["depth"] = spaces.Box(0.0, np.float32(self.max_range_m or 1.0), (h, w, 1), np.float32)
+            sp["depth"] = spaces.Box(0.0, np.float32(self.max_range_m or 1.0), (h, w, self.channels("depth")),
+                                     np.float32)
         if self.has_goal:
             low, high = goal_space_bounds(self.goal_max_distance_m or 1.0)
             sp[GOAL_KEY] = spaces.Box(low, high, (GOAL_DIM,), np.float32)
         return spaces.Dict(sp)
 
     def describe(self) -> str:
-        """Human-readable summary, e.g. "depth 64x64 (range 10 m)", "depth 64x64 (range 10 m) + goal (<= 10 m)"."""
+        """Human-readable summary, e.g. "depth 64x64 (range 10 m)", "depth 64x64 (range 10 m) + goal (<= 10 m)",
+        "rgb+depth 64x64 x 2 frames (range 10 m)"."""
         size = f"{self.height_px}x{self.width_px}" if self.height_px else f"{self.cells} feature cells"
         rng = f" (range {self.max_range_m:g} m)" if self.max_range_m else ""
         goal = ""
         if self.has_goal:
             goal = f" + goal (<= {self.goal_max_distance_m:g} m)" if self.goal_max_distance_m else " + goal"
-        return f"{'+'.join(self.keys)} {size}{rng}{goal}"
+        frames = f" x {self.frame_stack} frames" if self.frame_stack > 1 else ""
+        return f"{'+'.join(self.keys)} {size}{frames}{rng}{goal}"
 
 
 def describe_observation_space(observation_space: spaces.Dict) -> dict[str, Any]:
@@ -119,6 +135,8 @@ def describe_spec(spec: ObsSpec) -> dict[str, Any]:
                            "max_range_m": spec.max_range_m}
     if spec.has_goal:  # only then: a goal-blind run's description stays what older scannav wrote
         out["goal_max_distance_m"] = spec.goal_max_distance_m
+    if spec.frame_stack > 1:  # likewise: a single-frame run's description is unchanged
+        out["frame_stack"] = spec.frame_stack
     return out
 
 
@@ -139,14 +157,16 @@ def spec_from_space(observation_space: spaces.Dict, network: NetworkConfig | Non
     rng = float(np.max(observation_space.spaces["depth"].high)) if "depth" in keys else None
     goal_m = goal_max_distance_of(observation_space)
     return ObsSpec(keys, int(h), int(w), trunk_cells(int(h), int(w), network), rng,
-                   has_goal=goal_m is not None, goal_max_distance_m=goal_m)
+                   has_goal=goal_m is not None, goal_max_distance_m=goal_m,
+                   frame_stack=frame_stack_of(observation_space))
 
 
 def check_compatible(spec: ObsSpec, observation_space: spaces.Dict, source: str,
                      network: NetworkConfig | None = None, allow_extra_keys: bool = False) -> None:
     """Raise :class:`~scannav.runs.CheckpointError` if ``observation_space`` is not what a policy of ``spec``
     (from ``source``, its trunk ``network``) was trained on: keys, resolution (or feature cells), depth
-    range, and the goal (present in both or in neither; the same distance clip where both are known).
+    range, the goal (present in both or in neither; the same distance clip where both are known) and the
+    number of stacked frames (``EnvConfig.frame_stack``).
 
     ``allow_extra_keys``: the env may give more image keys than the policy reads (e.g. an RGB-D env
     recording a video for a depth-only policy, which is fed only its depth). It never excuses a goal
@@ -156,7 +176,11 @@ def check_compatible(spec: ObsSpec, observation_space: spaces.Dict, source: str,
             all(k in observation_space.spaces for k in spec.keys):
         keep = spec.keys + ((GOAL_KEY,) if GOAL_KEY in observation_space.spaces else ())
         observation_space = spaces.Dict({k: observation_space.spaces[k] for k in keep})
-    env = spec_from_space(observation_space, network)
+    try:
+        env = spec_from_space(observation_space, network)
+    except ValueError as e:  # e.g. channels that are no whole number of frames
+        _fail(f"policy {source} was trained on {spec.describe()} observations, but the env's observation space "
+              f"is not one a scannav policy reads: {e}")
     if env.keys != spec.keys:
         _fail(f"policy {source} was trained on {spec.describe()} observations, but the env gives "
               f"{env.describe()} (keys differ: obs_mode {spec.obs_mode!r} vs {env.obs_mode!r})")
@@ -171,6 +195,10 @@ def check_compatible(spec: ObsSpec, observation_space: spaces.Dict, source: str,
             not math.isclose(spec.max_range_m, env.max_range_m, rel_tol=1e-4):
         _fail(f"policy {source} was trained with a depth range of {spec.max_range_m:g} m, "
               f"but the env's camera range is {env.max_range_m:g} m")
+    if env.frame_stack != spec.frame_stack:
+        _fail(f"policy {source} was trained on {spec.frame_stack} stacked frame(s) per image key, but the env "
+              f"gives {env.frame_stack} ({env.describe()}); build the env with "
+              f"EnvConfig(frame_stack={spec.frame_stack})")
     if spec.has_goal and not env.has_goal:
         _fail(f"policy {source} is goal-conditioned (it reads the observation key 'goal', the body-frame unit "
               f"vector to the target + distance), but the env gives no 'goal'; build the env with "

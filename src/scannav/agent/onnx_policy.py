@@ -16,6 +16,9 @@ load ``.onnx`` files with :func:`load_onnx_policy`. What a graph must look like
   clipped to the distance clip the policy was trained with (its normalisation
   lives inside the graph too). A graph with this input must be fed it (the
   ROS node, eval and play do); one without it is goal-blind. No other inputs;
+* a frame-stacking policy (``EnvConfig.frame_stack`` = k > 1) takes the last k
+  frames per key, newest first: ``rgb`` (B, H, W, 3k), ``depth`` (B, H, W, k),
+  the same k for both (an export records k as ``frame_stack``; absent = 1);
 * an output named ``action`` (B, 3), the deterministic action, and/or
   ``action_mean`` (B, 3), the Gaussian mean; ``action`` is used when present.
   Actions are clipped to [-1, 1] (gas, rotation, elevation; paper §3).
@@ -54,6 +57,7 @@ from typing import Any, Callable, Mapping, NoReturn
 import numpy as np
 
 from .config import TrainConfig
+from ..env.frame_stack import FRAME_CHANNELS  # numpy only
 from .obs_spec import GOAL_DIM, GOAL_KEY, OBS_KEYS, ObsSpec, check_compatible, check_goal_obs, trunk_cells
 
 ACTION_DIM = 3
@@ -70,7 +74,8 @@ ONNX_FORMAT = "scannav-onnx-policy"
 ONNX_FORMAT_VERSION = 1
 
 _ORT_TYPES = {"tensor(uint8)": np.uint8, "tensor(float)": np.float32}
-_CHANNELS = {"rgb": 3, "depth": 1}
+_CHANNELS = FRAME_CHANNELS
+"""Channels of one frame per image key (a stack of k frames has k times as many)."""
 
 
 def _fail(msg: str) -> NoReturn:
@@ -151,6 +156,8 @@ class OnnxPolicy:
                   f"'goal' (B, {GOAL_DIM}) for a goal-conditioned policy)")
         self._feed_dtypes = {k: self._input_dtype(inputs[k], where) for k in keys}
         hw = self._input_hw(inputs, keys, where)
+        self.frame_stack: int = self._input_frames(inputs, keys, where)
+        """Frames per image key, newest first (an export's metadata, else the graph's channels; 1 if dynamic)."""
         self.has_goal: bool = GOAL_KEY in inputs
         """The graph takes the ``goal`` input (B, 4): a goal-conditioned policy."""
         if self.has_goal:
@@ -181,11 +188,14 @@ class OnnxPolicy:
         self.source_checkpoint: str | None = None
         self.train_config: TrainConfig | None = None
         self._cells: int | None = None
+        self._meta_frames = 1
         if meta is not None:
             self._read_metadata(meta, where)
             self._check_graph(keys, inputs, hw, outputs, where)
+        self._channels = {k: _CHANNELS[k] * self.frame_stack for k in self.obs_keys}
+        """Channels fed per image key: per frame x :attr:`frame_stack`."""
         # Per-call work, precomputed: (key, expected unbatched shape or None, dtype the graph takes).
-        self._inputs = tuple((k, None if self.image_hw is None else (*self.image_hw, _CHANNELS[k]),
+        self._inputs = tuple((k, None if self.image_hw is None else (*self.image_hw, self._channels[k]),
                               np.dtype(self._feed_dtypes[k])) for k in self.obs_keys)
         if self.has_goal:
             self._inputs += ((GOAL_KEY, (GOAL_DIM,), np.dtype(np.float32)),)
@@ -234,13 +244,23 @@ class OnnxPolicy:
         for k in keys:
             shape = list(inputs[k].shape)
             c = _CHANNELS[k]
-            if len(shape) != 4 or (isinstance(shape[3], int) and shape[3] != c):
-                _fail(f"{where}: input {k!r} has shape {shape}, expected (B, H, W, {c})")
+            if len(shape) != 4 or (isinstance(shape[3], int) and (shape[3] < c or shape[3] % c)):
+                _fail(f"{where}: input {k!r} has shape {shape}, expected (B, H, W, {c}) (k stacked frames: "
+                      f"(B, H, W, {c}k))")
             hws.add(tuple(shape[1:3]) if all(isinstance(s, int) for s in shape[1:3]) else None)
         if len(hws) > 1:
             _fail(f"{where}: inputs 'rgb' and 'depth' have different image sizes {sorted(map(str, hws))}")
         hw = hws.pop()
         return None if hw is None else (int(hw[0]), int(hw[1]))
+
+    @staticmethod
+    def _input_frames(inputs, keys: tuple[str, ...], where: str) -> int:
+        """Frames per image key the inputs' channels give (1 where the channel axis is dynamic); the keys
+        must agree. An export's metadata ``frame_stack`` is checked against this in :meth:`_check_graph`."""
+        frames = {k: inputs[k].shape[3] // _CHANNELS[k] for k in keys if isinstance(inputs[k].shape[3], int)}
+        if len(set(frames.values())) > 1:
+            _fail(f"{where}: inputs 'rgb' and 'depth' stack different numbers of frames {frames}")
+        return next(iter(frames.values()), 1)
 
     def _read_metadata(self, meta: dict[str, Any], where: str) -> None:
         try:
@@ -255,6 +275,10 @@ class OnnxPolicy:
             self._cells = int(meta["feature_cells"]) if "feature_cells" in meta else None
             goal_m = meta.get("goal_max_distance_m")  # absent in exports older than the goal: goal-blind
             self.goal_max_distance_m = None if goal_m is None else float(goal_m)
+            frames = meta.get("frame_stack", 1)  # absent in single-frame exports (and older ones)
+            if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+                raise ValueError(f"frame_stack {frames!r} is not an int >= 1")
+            self._meta_frames = frames
         except (KeyError, TypeError, ValueError) as e:
             _fail(f"{where}: metadata incomplete or malformed ({e!r})")
         if self.log_std.shape != (ACTION_DIM,):
@@ -273,6 +297,9 @@ class OnnxPolicy:
         """A scannav export's graph must be exactly what its metadata says."""
         if keys != self.obs_keys:
             _fail(f"{where}: graph inputs {sorted(inputs)} do not match the metadata obs_keys {list(self.obs_keys)}")
+        if self.frame_stack != self._meta_frames:
+            _fail(f"{where}: graph inputs carry {self.frame_stack} frame(s) per key but the metadata "
+                  f"frame_stack is {self._meta_frames}")
         if self.has_goal != (self.goal_max_distance_m is not None):
             _fail(f"{where}: the graph {'has' if self.has_goal else 'has no'} 'goal' input but the metadata "
                   f"goal_max_distance_m is {self.goal_max_distance_m!r}")
@@ -280,7 +307,8 @@ class OnnxPolicy:
             if self._feed_dtypes[k] is not INPUT_DTYPES[k] or (self.image_hw is not None and hw != self.image_hw):
                 h, w = self.image_hw or (None, None)
                 _fail(f"{where}: input {k!r} is {inputs[k].type} {list(inputs[k].shape)}, expected "
-                      f"{'tensor(uint8)' if k == 'rgb' else 'tensor(float)'} (B, {h}, {w}, {_CHANNELS[k]})")
+                      f"{'tensor(uint8)' if k == 'rgb' else 'tensor(float)'} (B, {h}, {w}, "
+                      f"{_CHANNELS[k] * self.frame_stack})")
         if outputs[:2] != list(OUTPUT_NAMES):
             _fail(f"{where}: outputs {outputs}, expected {list(OUTPUT_NAMES)}")
 
@@ -296,7 +324,7 @@ class OnnxPolicy:
             h, w = self.image_hw or (None, None)
             cells = self._cells if self._cells is not None else (trunk_cells(h, w) if h is not None else 0)
             self._spec = ObsSpec(self.obs_keys, h, w, cells, self.max_range_m, has_goal=self.has_goal,
-                                 goal_max_distance_m=self.goal_max_distance_m)
+                                 goal_max_distance_m=self.goal_max_distance_m, frame_stack=self.frame_stack)
         return self._spec
 
     def check_compatible(self, observation_space, allow_extra_keys: bool = False) -> None:
@@ -329,7 +357,7 @@ class OnnxPolicy:
         if k not in obs or obs[k] is None:
             raise ValueError(f"observation lacks key {k!r} that policy {self.name} needs (has {sorted(obs)})")
         h, w = self.image_hw or (None, None)
-        want = f"({h}, {w}, {_CHANNELS[k]})" if h is not None else f"(H, W, {_CHANNELS[k]})"
+        want = f"({h}, {w}, {self._channels[k]})" if h is not None else f"(H, W, {self._channels[k]})"
         raise ValueError(f"observation[{k!r}] has shape {np.shape(obs[k])}, policy {self.name} expects "
                          f"{'(B, ) + ' if batched else ''}{want}")
 
@@ -357,7 +385,7 @@ class OnnxPolicy:
             x = obs.get(k)
             if not isinstance(x, np.ndarray):
                 x = self._checked_array(k, obs)
-            if x.shape != shape and not (shape is None and x.ndim == 3 and x.shape[2] == _CHANNELS[k]):
+            if x.shape != shape and not (shape is None and x.ndim == 3 and x.shape[2] == self._channels[k]):
                 self._shape_error(k, obs, batched=False)
             feed[k] = (x if x.dtype is dtype else self._feed(k, x, dtype))[None]
         (out,) = self._run(self._run_outputs, feed, None)
@@ -387,7 +415,7 @@ class OnnxPolicy:
             if k == GOAL_KEY:  # after the images, so their batch is known
                 if x.shape != (feed[self.obs_keys[0]].shape[0], GOAL_DIM):
                     self._shape_error(k, obs, batched=True, batch=feed[self.obs_keys[0]].shape[0])
-            elif x.ndim != 4 or x.shape[3] != _CHANNELS[k] or (shape is not None and x.shape[1:] != shape):
+            elif x.ndim != 4 or x.shape[3] != self._channels[k] or (shape is not None and x.shape[1:] != shape):
                 self._shape_error(k, obs, batched=True)
             feed[k] = self._feed(k, x, dtype)
         b = feed[self.obs_keys[0]].shape[0]

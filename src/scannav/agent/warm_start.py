@@ -22,6 +22,12 @@ Rules, per tensor of the new model:
   ahead at the distance clip. The new policy starts as the navigator told
   "fly on forward", which is what the paper's goal-blind SCAN does along its
   course (§3); its ``fc.bias`` is reported as ``folded``;
+* the first convolution of a frame-stacking trunk (``EnvConfig.frame_stack``
+  = k > 1, new shape ``(C, 4k, ...)`` for RGB-D) from a single-frame source
+  (``(C, 4, ...)``): the source's weights go to the current frame's channels
+  (rgb 0:3, depth 3k; the env's channel layout, newest frame first) and the
+  older frames' weights are zero, so the new policy starts acting exactly as
+  the source (it cannot yet see motion, and learns to); reported as ``stacked``;
 * only in the new model (the goal's ``goal_scale`` buffer): kept as initialised;
   only in a goal-conditioned source that is narrowed (its ``goal_scale``): dropped;
 * anything else (a different trunk, other image keys): ``ValueError`` naming
@@ -36,6 +42,7 @@ from typing import Any
 import torch
 
 from .. import runs
+from ..env.frame_stack import FRAME_CHANNELS
 from ..env.goal import GOAL_DIM
 
 BLIND_GOAL = (1.0, 0.0, 0.0, 1.0)
@@ -49,10 +56,12 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
 
     Returns ``(new_state, report)`` with report keys ``copied``, ``widened``
     (fc layers whose image columns were copied), ``narrowed`` (fc layers whose goal columns were dropped),
-    ``folded`` (their biases, which took in :data:`BLIND_GOAL`'s response), ``kept`` (target-only) and
-    ``dropped`` (source-only goal buffers).
+    ``folded`` (their biases, which took in :data:`BLIND_GOAL`'s response), ``stacked`` (first convolutions
+    of a frame stack from a single-frame source), ``kept`` (target-only) and ``dropped`` (source-only goal
+    buffers).
     """
-    out, report = {}, {"copied": [], "widened": [], "narrowed": [], "folded": [], "kept": [], "dropped": []}
+    out, report = {}, {"copied": [], "widened": [], "narrowed": [], "folded": [], "stacked": [], "kept": [],
+                       "dropped": []}
     narrowed = _narrowed_layers(target, source)
     for name, t in target.items():
         s = source.get(name)
@@ -73,6 +82,9 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
         elif s.shape == t.shape:
             out[name] = s.detach().to(t.dtype).clone()
             report["copied"].append(name)
+        elif name.endswith("trunk.conv1.weight") and _stack_layout(s, t) is not None:
+            out[name] = _stacked_conv1(s.detach().to(t.dtype), t, *_stack_layout(s, t))
+            report["stacked"].append(name)
         elif (name.endswith("fc.weight") and s.dim() == 2 and t.dim() == 2 and s.shape[0] == t.shape[0]
               and s.shape[1] < t.shape[1]):
             w = t.clone()
@@ -89,6 +101,35 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
     if unused:
         raise ValueError(f"--init-from {where}: tensors {unused[:4]} have no place in this run's networks")
     return out, report
+
+
+_SINGLE_FRAME_KEYS = {sum(FRAME_CHANNELS[k] for k in keys): keys for keys in (("depth",), ("rgb",), ("rgb", "depth"))}
+"""conv1 input channels of a single-frame trunk -> its image keys (1 depth, 3 rgb, 4 rgbd)."""
+
+
+def _stack_layout(source: torch.Tensor, target: torch.Tensor) -> tuple[tuple[str, ...], int] | None:
+    """(image keys, frames k) when ``target`` is the first convolution of a k-frame trunk and ``source`` that of a
+    single-frame trunk with the same keys, kernel and output channels; else None."""
+    if source.dim() != 4 or target.dim() != 4 or source.shape[0] != target.shape[0] or \
+            source.shape[2:] != target.shape[2:]:
+        return None
+    keys = _SINGLE_FRAME_KEYS.get(int(source.shape[1]))
+    if keys is None or target.shape[1] % source.shape[1] or target.shape[1] // source.shape[1] < 2:
+        return None
+    return keys, int(target.shape[1] // source.shape[1])
+
+
+def _stacked_conv1(source: torch.Tensor, target: torch.Tensor, keys: tuple[str, ...], k: int) -> torch.Tensor:
+    """conv1 weights (C, Cin k, kh, kw) that act on a k-frame stack as ``source`` (C, Cin, kh, kw) acts on its
+    newest frame: the source's input channels at the current frame's channels, zeros for the older frames.
+    Layout per key, in the env's order (rgb, then depth): k frames of its per-frame channels, newest first."""
+    w = torch.zeros_like(target)
+    src_at, dst_at = 0, 0
+    for key in keys:
+        per = FRAME_CHANNELS[key]
+        w[:, dst_at:dst_at + per] = source[:, src_at:src_at + per]  # frame 0 = the current frame
+        src_at, dst_at = src_at + per, dst_at + per * k
+    return w
 
 
 def _narrowed_layers(target: dict[str, torch.Tensor], source: dict[str, torch.Tensor]) -> set[str]:
@@ -122,4 +163,5 @@ def warm_start(trainer: Any, checkpoint: str | Path) -> dict[str, Any]:
     step = int(data.get("counters", {}).get("global_step", 0))
     return {"path": str(path), "global_step": step,
             "copied": len(report["copied"]), "widened": report["widened"], "kept": report["kept"],
-            "narrowed": report["narrowed"], "folded": report["folded"], "dropped": report["dropped"]}
+            "narrowed": report["narrowed"], "folded": report["folded"], "stacked": report["stacked"],
+            "dropped": report["dropped"]}

@@ -21,6 +21,12 @@ distance, :mod:`scannav.env.goal`) and the networks take it before their
 with start and goal anywhere on the route and no H sign. The env
 config, goal included, is saved in config.json and in every checkpoint, so
 ``--resume``, ``scannav eval``/``play``/``watch`` and ``scannav export`` find it.
+``--frame-stack K`` (beyond the paper, whose SCAN sees one frame) makes the
+observation the last K frames, newest first, so that moving walls and nets
+show which way they move; it is saved in the env config likewise. With
+``--init-from`` a single-frame source starts a K-frame run acting exactly as
+the source (its first convolution reads the current frame, the older frames'
+weights start at zero).
 """
 
 from __future__ import annotations
@@ -69,6 +75,9 @@ def register(sub) -> None:
     t.add_argument("--bf16", choices=("auto", "on", "off"), default="off",
                    help="bfloat16 autocast of the conv trunks while training (default: off; auto = where the CPU has native bf16)")
     t.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: from the route length)")
+    t.add_argument("--frame-stack", type=int, default=None, metavar="K",
+                   help="observe the last K frames (1-4), newest first: rgb 3K channels, depth K, so the policy can "
+                        "see which way walls and nets move (default: 1, the paper's single frame; beyond the paper)")
     n = t.add_argument_group("goal-conditioned SCAN (the navigator, beyond the paper)")
     n.add_argument("--goal-obs", action="store_true",
                    help="add the observation key 'goal': the body-frame unit vector to the next waypoint and its "
@@ -170,7 +179,14 @@ def build_env_config(args):
         if not args.goal_obs and args.goal_anywhere_prob > 0:
             raise ValueError("--goal-anywhere-prob: a course with its goal anywhere and no H sign needs --goal-obs "
                              "(the policy must be told where the goal is)")
-    cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start))
+    frames = getattr(args, "frame_stack", None)
+    try:
+        cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start),
+                        frame_stack=1 if frames is None else frames)
+    except ValueError as e:
+        if "frame_stack" in str(e):
+            raise ValueError(f"--frame-stack: {e}") from e
+        raise
     if not args.goal_obs:
         return cfg
     goal = GoalConfig()
@@ -218,6 +234,8 @@ def cmd_train(args) -> int:
     if args.resume:
         if args.goal_obs or any(getattr(args, f) is not None for f in GOAL_FLAGS + ("goal_anywhere_prob",)):
             raise ValueError("--goal-obs and the goal options belong to a fresh run; --resume keeps the run's own")
+        if getattr(args, "frame_stack", None) is not None:
+            raise ValueError("--frame-stack belongs to a fresh run; --resume keeps the run's own (its env config)")
         if args.init_from is not None:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,

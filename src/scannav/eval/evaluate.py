@@ -295,7 +295,7 @@ def write_comparison_figures(course: Course, untrained: EpisodeRecord, trained: 
 def policy_env_config(policy, obs_mode: str | None = None, max_steps: int | None = None):
     """The env ``policy`` (a :class:`~scannav.agent.inference.LoadedPolicy`) was trained in, as far as
     its run config says (rewards, detector, camera, limits, the goal observation of a goal-conditioned
-    policy), but started from the course start D.
+    policy, the frame stack), but started from the course start D.
 
     ``obs_mode`` overrides the policy's observation mode (None keeps it); ``max_steps`` the step limit.
     Raises ValueError when the run config's env section does not parse."""
@@ -317,6 +317,10 @@ def policy_env_config(policy, obs_mode: str | None = None, max_steps: int | None
         goal = cfg.goal if spec.goal_max_distance_m is None else \
             dataclasses.replace(cfg.goal, max_distance_m=spec.goal_max_distance_m)
         cfg = dataclasses.replace(cfg, goal_obs=True, goal=goal)
+    if spec.frame_stack != cfg.frame_stack:
+        # A frame-stacking policy whose run config does not say so (a weights-only checkpoint, a foreign
+        # ONNX graph): its inputs' channels fix the number of frames.
+        cfg = dataclasses.replace(cfg, frame_stack=spec.frame_stack)
     if max_steps is not None:
         cfg = dataclasses.replace(cfg, max_steps=max_steps)
     return eval_env_config(cfg, obs_mode or spec.obs_mode)

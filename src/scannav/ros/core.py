@@ -33,6 +33,14 @@ camera's intrinsics are fitted the same way, then turned into the
 :class:`~scannav.config.CameraConfig` the detector needs; a calibration that
 does not fit that pinhole model (non-square pixels, off-centre principal point)
 is rejected with a message and the node holds.
+
+A frame-stacking policy (trained with ``EnvConfig.frame_stack`` = k > 1) gets
+the last k frames it decided on, newest first, as in training, where the
+frames are one action apart: the core keeps a rolling buffer of the frames of
+its flown decisions (one per command period). The first decision after the
+start or after any hold refills every slot with the current frame, as an
+episode reset does in the env: a hold breaks the sequence of actions, so the
+frames before it would show motion that never happened in one step.
 """
 
 from __future__ import annotations
@@ -46,6 +54,7 @@ from typing import Callable
 import numpy as np
 
 from scannav.config import CameraConfig, FlightConfig
+from scannav.env.frame_stack import FrameStack
 from scannav.env.goal import GOAL_KEY
 from scannav.env.rewards import RewardConfig, collision_reward
 from scannav.perception.obstacles import Detection, DetectorConfig, ObstacleDetector
@@ -54,7 +63,7 @@ from scannav.world.flight import action_to_waypoint
 
 from .goal_input import GoalInput, GoalStatus, goal_config_of
 from .image_codec import ImageFormatError, Intrinsics, camera_config_from_intrinsics, fit_image, fit_intrinsics
-from .policy import check_action, policy_goal_max_distance_m, policy_image_hw, policy_obs_keys
+from .policy import check_action, policy_frame_stack, policy_goal_max_distance_m, policy_image_hw, policy_obs_keys
 from .safety import HoldLatch, Pose, SafetyConfig, Watchdog
 
 FLY, HOLD = "fly", "hold"
@@ -174,6 +183,10 @@ class PolicyCore:
         self._detector: ObstacleDetector | None = None
         self._period_s = 1.0 / cfg.rate_hz
         self._next_cmd_s = -math.inf
+        self.frame_stack = policy_frame_stack(policy)
+        """Frames per image key the policy reads (1: the paper's single frame)."""
+        self._history = FrameStack(1, self.frame_stack, *self.image_hw) if self.frame_stack > 1 else None
+        # The history is touched on the tick thread only (tick and _hold), so it needs no lock.
         if cfg.detect:  # compile / load the detector's numba kernel now, not on the first flown tick
             h, w = self.image_hw
             warm = replace(cfg.camera, width_px=w, height_px=h)
@@ -262,11 +275,7 @@ class PolicyCore:
         if now_s < self._next_cmd_s:
             return None
         t0 = time.perf_counter()
-        obs = {}
-        if "rgb" in self.obs_keys:
-            obs["rgb"] = rgb
-        if "depth" in self.obs_keys:
-            obs["depth"] = depth[:, :, None]
+        obs = self._image_obs(rgb, depth)
         if goal is not None:
             obs[GOAL_KEY] = self.goal.observation(pose.pos_world_m, pose.rot_world_body, goal.target_world_m)
         det = None
@@ -298,6 +307,25 @@ class PolicyCore:
                 self._log("error", f"listener {getattr(fn, '__name__', fn)!r} failed: {type(e).__name__}: {e}")
         return cmd
 
+    def _image_obs(self, rgb: np.ndarray | None, depth: np.ndarray | None) -> dict[str, np.ndarray]:
+        """The policy's image keys from the latest frames: as they are for one frame; for a stack, the frames
+        pushed into the rolling buffer (one push per decision; refilled after the start or a hold)."""
+        if self._history is None:
+            obs = {}
+            if "rgb" in self.obs_keys:
+                obs["rgb"] = rgb
+            if "depth" in self.obs_keys:
+                obs["depth"] = depth[:, :, None]
+            return obs
+        h, w = self.image_hw
+        # A key the policy does not read may have no stream: a blank frame keeps the buffer's layout.
+        rgb_f = rgb if rgb is not None and "rgb" in self.obs_keys else np.zeros((h, w, 3), np.uint8)
+        depth_f = depth if depth is not None and "depth" in self.obs_keys else np.zeros((h, w), np.float32)
+        self._history.shift()
+        self._history.record(slice(None), depth_f[None], rgb_f[None])
+        stack_rgb, stack_depth = self._history.observation(0)
+        return {k: v for k, v in (("rgb", stack_rgb), ("depth", stack_depth)) if k in self.obs_keys}
+
     def _schedule(self, now_s: float) -> None:
         # Keep a steady rate; after a stall (or at the start) restart the schedule instead of bursting.
         if not math.isfinite(self._next_cmd_s) or self._next_cmd_s + self._period_s < now_s:
@@ -307,6 +335,8 @@ class PolicyCore:
 
     def _hold(self, now_s: float, pose: Pose | None, reason: str, goal: GoalStatus | None = None) -> Command | None:
         entering = not self.latch.holding
+        if self._history is not None:  # flying resumes with a fresh history (see the module doc)
+            self._history.restart(0)
         hold = self.latch.engage(pose, reason)
         if hold is None:
             return None  # no odometry ever: nothing safe to command

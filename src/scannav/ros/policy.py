@@ -7,8 +7,11 @@ A *policy* is any object with
   observation with keys ``rgb`` (H, W, 3) uint8 and/or ``depth`` (H, W, 1)
   float32 metres, exactly as :class:`scannav.env.scan_env.ScanNavEnv` emits;
 * optionally ``obs_keys`` (a tuple, subset of ``("rgb", "depth", "goal")``;
-  default ``("rgb", "depth")``) and ``image_hw`` ((H, W); default the node's
-  camera size).
+  default ``("rgb", "depth")``), ``image_hw`` ((H, W); default the node's
+  camera size) and ``frame_stack`` (k, default 1; or ``spec.frame_stack``, as
+  scannav's loaded checkpoints have): a policy trained on the last k frames
+  (``EnvConfig.frame_stack``) gets ``rgb`` (H, W, 3k) and ``depth`` (H, W, k),
+  newest first, from the node's rolling buffer of the frames it decided on.
 
 A *navigator* also reads ``goal``: the (4,) float32 body-frame unit vector to
 its current target plus the distance (:mod:`scannav.env.goal`). It is
@@ -100,6 +103,17 @@ def policy_obs_keys(policy) -> tuple[str, ...]:
     return tuple(k for k in POLICY_KEYS if k in keys)
 
 
+def policy_frame_stack(policy) -> int:
+    """Frames per image key ``policy`` reads: its ``frame_stack``, else its ``spec.frame_stack``, else 1."""
+    k = getattr(policy, "frame_stack", None)
+    if k is None:
+        spec = vars(policy).get("spec") if hasattr(policy, "__dict__") else None  # a field, never a property
+        k = getattr(spec, "frame_stack", 1)
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+        raise ValueError(f"policy.frame_stack must be an int >= 1, got {k!r}")
+    return int(k)
+
+
 def policy_image_hw(policy, default_hw: tuple[int, int]) -> tuple[int, int]:
     """The (H, W) the policy expects (its ``image_hw``, else ``default_hw``)."""
     hw = getattr(policy, "image_hw", None)
@@ -129,7 +143,8 @@ def smoke_test(policy, image_hw: tuple[int, int], where: str) -> None:
     Deployment should fail at start-up, not hold forever at the first frame.
     """
     h, w = policy_image_hw(policy, image_hw)
-    blank = {"rgb": np.zeros((h, w, 3), np.uint8), "depth": np.zeros((h, w, 1), np.float32),
+    k = policy_frame_stack(policy)
+    blank = {"rgb": np.zeros((h, w, 3 * k), np.uint8), "depth": np.zeros((h, w, k), np.float32),
              GOAL_KEY: np.array([1.0, 0.0, 0.0, 1.0], np.float32)}  # ahead, 1 m
     try:
         check_action(policy.act({k: blank[k] for k in policy_obs_keys(policy)}))
