@@ -293,3 +293,22 @@ def test_frame_stack_policy_smoke_test_feeds_stacked_blanks():
     assert policy_frame_stack(Scripted()) == 1
     with pytest.raises(ValueError, match="frame_stack"):
         policy_frame_stack(type("Bad", (Scripted,), {"frame_stack": 0})())
+
+
+def test_online_learning_policy_reports_its_networks_stack():
+    """The node's --learn policy (SamplingPolicy) tells the core how many frames its network reads."""
+    import torch
+
+    from scannav.agent.config import NetworkConfig
+    from scannav.agent.networks import PolicyNet
+    from scannav.env.config import EnvConfig
+    from scannav.env.scan_env import make_spaces
+    from scannav.ros.online.acting import SamplingPolicy
+    from scannav.ros.policy import smoke_test
+
+    torch.manual_seed(0)
+    net = PolicyNet(make_spaces(EnvConfig(frame_stack=2))[0], 3, NetworkConfig(conv1_channels=4, conv2_channels=8,
+                                                                                hidden_units=16))
+    pol = SamplingPolicy(net, ("rgb", "depth"), (64, 64), np.random.default_rng(0))
+    assert pol.frame_stack == 2 and PolicyCore(pol, CoreConfig(detect=False)).frame_stack == 2
+    smoke_test(pol, (64, 64), "learner")  # stacked blanks: the network runs on them

@@ -46,6 +46,8 @@ class SamplingPolicy:
         self.obs_keys = tuple(obs_keys)
         if image_hw is not None:
             self.image_hw = (int(image_hw[0]), int(image_hw[1]))
+        self.frame_stack = int(net.pre.frame_stack)
+        """Frames per image key the network reads (the node's core then feeds its rolling frame buffer)."""
         self._rng = rng  # used only on the acting (tick) thread
         self._lock = threading.Lock()
         self._net, self._version = net, 0
