@@ -196,3 +196,21 @@ def test_a_folder_of_checkpoints_is_validated_in_name_order(tmp_path):
     res = V.validate([cand], episodes=1, fixed_episodes=0, difficulties=(0.5,), max_steps=40)
     assert [Path(r.path).name for r in res] == ["ckpt_000001.pt", "ckpt_000002.pt"]
     assert res[0].steps == res[1].steps and 0 < res[0].steps["procgen d=0.5"][0] <= 40
+
+
+def test_cli_help_quotes_the_library_defaults(capsys):
+    """The parser does not import the library (start-up cost), so its help texts quote the defaults: check them."""
+    import inspect
+
+    from scannav.cli import validate as cli_validate
+
+    with pytest.raises(SystemExit):
+        cli_main(["validate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    defaults = inspect.signature(V.validate).parameters
+    for opt in cli_validate.ROW_OPTIONS:
+        d = defaults[opt].default
+        shown = ",".join(map(str, d)) if isinstance(d, tuple) else str(d)
+        assert f"(default {shown})" in text, (opt, shown)
+    assert "{onnx,pt}" in text and V.FLOWN_AS == ("onnx", "pt")
+

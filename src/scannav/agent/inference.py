@@ -35,6 +35,7 @@ import torch
 from gymnasium import spaces
 
 from .. import runs
+from ..env.frame_stack import MAX_FRAME_STACK, SINGLE_FRAME_KEYS  # numpy only
 from ..runs import CheckpointError
 from .config import NetworkConfig, TrainConfig
 from .networks import OBS_KEYS, ActorCritic, obs_to_torch
@@ -44,11 +45,21 @@ PolicyFn = Callable[[dict, dict], np.ndarray]
 """(observation, info) -> action (3,), the type :func:`scannav.eval.episodes.fly_episode` flies."""
 
 ACTION_DIM = 3
-_CHANNELS_TO_KEYS = {1: ("depth",), 3: ("rgb",), 4: ("rgb", "depth")}
-_STACKED_CHANNELS = {2: (("depth",), 2), 6: (("rgb",), 2), 8: (("rgb", "depth"), 2), 9: (("rgb",), 3),
-                     16: (("rgb", "depth"), 4)}
-"""conv1 input channels -> (keys, frames) of frame stacks that no single-frame policy has and no other
-stack shares (3, 4 and 12 are ambiguous: read as one frame, or refused; the run config says k exactly)."""
+_CHANNELS_TO_KEYS = SINGLE_FRAME_KEYS
+
+
+def _stacked_channels() -> dict[int, tuple[tuple[str, ...], int]]:
+    """conv1 input channels -> (keys, frames) of the frame stacks (k = 2..MAX_FRAME_STACK) that no single-frame
+    policy has and no other stack shares: 2, 6, 8, 9 and 16. The others are ambiguous (3 = rgb or a 3-frame depth
+    stack, 4, 12): read as one frame, or refused; the run config says k exactly."""
+    layouts: dict[int, list[tuple[tuple[str, ...], int]]] = {}
+    for c, keys in SINGLE_FRAME_KEYS.items():
+        for k in range(1, MAX_FRAME_STACK + 1):
+            layouts.setdefault(c * k, []).append((keys, k))
+    return {c: ls[0] for c, ls in layouts.items() if len(ls) == 1 and ls[0][1] > 1}
+
+
+_STACKED_CHANNELS = _stacked_channels()
 
 
 def _frame_stack_of_config(d: dict[str, Any]) -> int:

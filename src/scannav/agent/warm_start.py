@@ -42,7 +42,7 @@ from typing import Any
 import torch
 
 from .. import runs
-from ..env.frame_stack import FRAME_CHANNELS
+from ..env.frame_stack import FRAME_CHANNELS, SINGLE_FRAME_KEYS
 from ..env.goal import GOAL_DIM
 
 BLIND_GOAL = (1.0, 0.0, 0.0, 1.0)
@@ -103,17 +103,13 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
     return out, report
 
 
-_SINGLE_FRAME_KEYS = {sum(FRAME_CHANNELS[k] for k in keys): keys for keys in (("depth",), ("rgb",), ("rgb", "depth"))}
-"""conv1 input channels of a single-frame trunk -> its image keys (1 depth, 3 rgb, 4 rgbd)."""
-
-
 def _stack_layout(source: torch.Tensor, target: torch.Tensor) -> tuple[tuple[str, ...], int] | None:
     """(image keys, frames k) when ``target`` is the first convolution of a k-frame trunk and ``source`` that of a
     single-frame trunk with the same keys, kernel and output channels; else None."""
     if source.dim() != 4 or target.dim() != 4 or source.shape[0] != target.shape[0] or \
             source.shape[2:] != target.shape[2:]:
         return None
-    keys = _SINGLE_FRAME_KEYS.get(int(source.shape[1]))
+    keys = SINGLE_FRAME_KEYS.get(int(source.shape[1]))
     if keys is None or target.shape[1] % source.shape[1] or target.shape[1] // source.shape[1] < 2:
         return None
     return keys, int(target.shape[1] // source.shape[1])

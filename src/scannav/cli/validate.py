@@ -50,10 +50,11 @@ def cmd_validate(args) -> int:
 
         progress = tqdm(unit="ep", leave=False)
     try:
-        results = V.validate(args.candidates, episodes=args.episodes, fixed_episodes=args.fixed_episodes,
-                             difficulties=args.difficulties, courses=args.courses, flown_as=args.flown_as,
-                             noise=NOISE_PROFILES[args.noise], noise_name=args.noise, max_steps=args.max_steps,
-                             progress=progress, on_result=lambda r: print(_line(r), flush=True))
+        # Options left out keep validate()'s own defaults (the help texts quote them; a test checks that).
+        rows = {k: getattr(args, k) for k in ROW_OPTIONS if getattr(args, k) is not None}
+        results = V.validate(args.candidates, **rows, flown_as=args.flown_as, noise=NOISE_PROFILES[args.noise],
+                             noise_name=args.noise, max_steps=args.max_steps, progress=progress,
+                             on_result=lambda r: print(_line(r), flush=True))
     finally:
         if progress is not None:
             progress.close()
@@ -69,22 +70,22 @@ def cmd_validate(args) -> int:
     return 0
 
 
+ROW_OPTIONS = ("episodes", "fixed_episodes", "difficulties", "courses")
+"""Options passed to :func:`scannav.eval.validation.validate` only when given. The library is not imported
+here, so that building the parser stays cheap for every ``scannav`` command."""
+
+
 def register(sub) -> None:
     """Add the ``validate`` sub-command to the CLI."""
-    from ..eval.validation import DEFAULT_DIFFICULTIES, DEFAULT_FIXED_COURSES, FLOWN_AS
-
     p = sub.add_parser("validate", help="fly candidate checkpoints on validation courses to choose one",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("candidates", nargs="+", help=".pt checkpoints, .onnx policies or folders of ckpt_*.pt")
-    p.add_argument("--episodes", type=int, default=40, help="generated courses per difficulty (default 40)")
-    p.add_argument("--fixed-episodes", type=int, default=20,
-                   help="episodes per fixed course, 0 for none (default 20)")
-    p.add_argument("--difficulties", type=_floats, default=DEFAULT_DIFFICULTIES,
-                   help="comma-separated generator difficulties (default 0.5,1.0)")
-    p.add_argument("--courses", type=_names, default=DEFAULT_FIXED_COURSES,
-                   help="comma-separated fixed courses, names or YAML paths "
-                        f"(default {','.join(DEFAULT_FIXED_COURSES)})")
-    p.add_argument("--as", dest="flown_as", choices=FLOWN_AS, default="onnx",
+    p.add_argument("--episodes", type=int, help="generated courses per difficulty (default 40)")
+    p.add_argument("--fixed-episodes", type=int, help="episodes per fixed course, 0 for none (default 20)")
+    p.add_argument("--difficulties", type=_floats, help="comma-separated generator difficulties (default 0.5,1.0)")
+    p.add_argument("--courses", type=_names, help="comma-separated fixed courses, names or YAML paths "
+                   "(default static,dynamic,unknown,corridor,slalom,tiny)")
+    p.add_argument("--as", dest="flown_as", choices=("onnx", "pt"), default="onnx",
                    help="fly a .pt from its ONNX export (default) or from the checkpoint")
     p.add_argument("--noise", default="off", help="camera noise profile: off (default) or kinect")
     p.add_argument("--max-steps", type=int, help="episode step limit (default: the policy's own)")

@@ -9,11 +9,10 @@ from ..perception.obstacles import DetectorConfig
 from .goal import GoalConfig
 from .noise import NoiseConfig
 from .rewards import RewardConfig
+from .frame_stack import MAX_FRAME_STACK  # noqa: F401 (EnvConfig's bound, re-exported)
 from .starts import StartConfig
 
 OBS_MODES = ("depth", "rgb", "rgbd")
-MAX_FRAME_STACK = 4
-"""Largest ``EnvConfig.frame_stack``: 4 frames span 1.5 s at the 2 Hz action rate (DQN's stack of 4)."""
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,10 @@ RGB_CHANNELS = 3
 """Channels of one RGB frame."""
 FRAME_CHANNELS = {"rgb": 3, "depth": 1}
 """Channels of one frame per image key; a stack of k frames has k times as many."""
+MAX_FRAME_STACK = 4
+"""Largest ``EnvConfig.frame_stack``: 4 frames span 1.5 s at the 2 Hz action rate (DQN's stack of 4)."""
+SINGLE_FRAME_KEYS = {sum(FRAME_CHANNELS[k] for k in keys): keys for keys in (("depth",), ("rgb",), ("rgb", "depth"))}
+"""A network's input channels for one frame -> its image keys (1 depth, 3 rgb, 4 rgbd), rgb before depth."""
 
 
 def frame_stack_of(observation_space: spaces.Dict) -> int:

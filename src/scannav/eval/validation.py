@@ -137,10 +137,9 @@ class CandidateResult:
 
 
 def _load(path: Path, flown_as: str, tmp: Path):
+    """(policy, how it is flown) for one candidate; ``flown_as`` is checked by :func:`validate`."""
     from ..agent.inference import load_policy
 
-    if flown_as not in FLOWN_AS:
-        raise ValueError(f"validation: flown_as must be one of {FLOWN_AS}, got {flown_as!r}")
     if path.suffix == ".onnx":
         if flown_as == "pt":
             raise ValueError(f"validation: {path} is an ONNX file and cannot be flown as a .pt checkpoint")
