@@ -14,14 +14,17 @@ from scannav.eval import validation as V
 from scannav.eval.episodes import fly_episode
 from scannav.eval.evaluate import make_eval_env
 from scannav.policies import POLICY_DIR
+from scannav.world.course_yaml import load_course
+from scannav.world.mirror import mirror_course
 from scannav.world.procgen import generate_course
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 GENERAL_PT = Path(POLICY_DIR) / "general.pt"
 GENERAL_ONNX = Path(POLICY_DIR) / "general.onnx"
-SMALL = dict(episodes=2, fixed_episodes=2, difficulties=(0.5,), courses=("static",))
-"""Two generated courses at d=0.5 and two static episodes: full flights, a few seconds each."""
+SMALL = dict(episodes=2, fixed_episodes=2, difficulties=(0.5,), courses=("static",), mirrored=("tiny",))
+"""Two generated courses at d=0.5, two static episodes and two on tiny's mirror image: full flights, a few
+seconds each."""
 
 
 # --------------------------------------------------------------------------- seeds
@@ -38,7 +41,10 @@ def test_validation_seeds_are_disjoint_from_training_the_report_and_table_1():
         assert seeds[0] == 2_000_000 and min(seeds) >= train.stop
         assert all(max(r.course_seeds()) < min(seeds) for r in report)
     fixed = [s for s in specs if not s.procgen]
-    assert [s.course for s in fixed] == ["static", "dynamic", "unknown", "corridor", "slalom", "tiny"]
+    assert [(s.course, s.mirrored) for s in fixed] == \
+        [(c, False) for c in ("static", "dynamic", "unknown", "corridor", "slalom", "tiny")] + \
+        [(c, True) for c in ("static", "dynamic", "slalom", "tiny")]
+    assert [s.label for s in fixed[-4:]] == [f"{c}, mirrored" for c in ("static", "dynamic", "slalom", "tiny")]
     assert all(s.episode_seed_base == 10_000 > 99 for s in specs)  # Table 1 and the report fly 0..99
     with pytest.raises(ValueError, match="episodes must be an integer"):
         V.validation_specs(False, episodes=V.MAX_VALIDATION_EPISODES + 1)
@@ -123,8 +129,8 @@ def test_a_checkpoint_is_flown_from_its_onnx_export(validated):
     assert from_pt.flown_as == from_onnx.flown_as == "onnx"
     # The shipped .onnx was exported from the shipped .pt: the same graph, so the same flights.
     assert from_pt.steps == from_onnx.steps and from_pt.success == from_onnx.success
-    assert list(from_pt.success) == ["procgen d=0.5", "static"]
-    assert from_pt.episodes == {"procgen d=0.5": 2, "static": 2}
+    assert list(from_pt.success) == ["procgen d=0.5", "static", "tiny, mirrored"]
+    assert from_pt.episodes == {"procgen d=0.5": 2, "static": 2, "tiny, mirrored": 2}
 
 
 def test_validation_flies_the_documented_seeds(validated):
@@ -144,9 +150,14 @@ def test_validation_flies_the_documented_seeds(validated):
     env = make_eval_env("static", cfg)
     recs = [fly_episode(env, fn, seed=10_000 + k) for k in range(2)]
     env.close()
+    env = make_eval_env(mirror_course(load_course("tiny")), cfg)
+    mirrored = [fly_episode(env, fn, seed=10_000 + k) for k in range(2)]
+    env.close()
     res = validated[1]
-    assert res.steps == {"procgen d=0.5": steps, "static": [r.length for r in recs]}
-    assert res.success == {"procgen d=0.5": sum(ok) / 2, "static": sum(r.success for r in recs) / 2}
+    assert res.steps == {"procgen d=0.5": steps, "static": [r.length for r in recs],
+                         "tiny, mirrored": [r.length for r in mirrored]}
+    assert res.success == {"procgen d=0.5": sum(ok) / 2, "static": sum(r.success for r in recs) / 2,
+                           "tiny, mirrored": sum(r.success for r in mirrored) / 2}
 
 
 def test_onnx_cannot_be_flown_as_pt():
@@ -162,14 +173,15 @@ def test_onnx_cannot_be_flown_as_pt():
 def test_cli_prints_and_writes_the_same_json(tmp_path, capsys):
     out = tmp_path / "val.json"
     code = cli_main(["validate", str(GENERAL_ONNX), "--episodes", "1", "--fixed-episodes", "1", "--difficulties",
-                     "0.5", "--courses", "static", "--max-steps", "60", "--out", str(out), "--no-progress"])
+                     "0.5", "--courses", "static", "--mirrored", "tiny", "--max-steps", "60", "--out", str(out),
+                     "--no-progress"])
     assert code == 0
     lines = capsys.readouterr().out.strip().splitlines()
     doc = json.loads(lines[-1])
     assert json.loads(out.read_text()) == doc
     assert doc["best"] == [str(GENERAL_ONNX)] and doc["generator_seed_base"] == 2_000_000
     steps = doc["candidates"][0]["steps"]
-    assert list(steps) == ["procgen d=0.5", "static"] and all(len(v) == 1 and 0 < v[0] <= 60 for v in steps.values())
+    assert list(steps) == ["procgen d=0.5", "static", "tiny, mirrored"] and all(len(v) == 1 and 0 < v[0] <= 60 for v in steps.values())
     assert lines[0].startswith("general.onnx (onnx")
 
 

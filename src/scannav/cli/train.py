@@ -122,6 +122,9 @@ def register(sub) -> None:
                    "pool's oldest course (default: 16)")
     g.add_argument("--mix", default="", help="comma-separated fixed courses also flown, e.g. static,dynamic")
     g.add_argument("--mix-prob", type=float, default=0.0, help="share of episodes on the --mix courses (default: 0)")
+    g.add_argument("--mix-mirror-prob", type=float, default=None, metavar="P",
+                   help="share of the --mix episodes flown on the course's mirror image (y -> -y), so that its "
+                        "turns cannot be learned by heart (default: 0)")
     g.add_argument("--noise-dr", action="store_true", help="camera noise with parameters drawn per episode "
                    "(domain randomisation, paper §6.2)")
     g.add_argument("--course-seed", type=int, default=None, help="course stream seed, 0..9 (default: --seed)")
@@ -151,11 +154,13 @@ def build_procgen_config(args):
 
     mix = tuple(c for c in args.mix.split(",") if c)
     # Passed only when given, so that a procgen run without it is configured exactly as before the option existed.
-    anywhere = {} if args.goal_anywhere_prob is None else {"goal_anywhere_prob": args.goal_anywhere_prob}
+    optional = {} if args.goal_anywhere_prob is None else {"goal_anywhere_prob": args.goal_anywhere_prob}
+    if args.mix_mirror_prob is not None:
+        optional["mix_mirror_prob"] = args.mix_mirror_prob
     return ProcgenEnvConfig(seed=args.seed if args.course_seed is None else args.course_seed,
                             difficulty=args.difficulty, pool_size=args.pool, refresh_every_episodes=args.refresh_every,
                             mix_courses=mix, mix_prob=args.mix_prob, curriculum=args.curriculum,
-                            noise_randomisation=args.noise_dr, **anywhere)
+                            noise_randomisation=args.noise_dr, **optional)
 
 
 GOAL_FLAGS = ("waypoint_spacing", "goal_reach_radius", "goal_noise", "goal_distance_noise")
@@ -236,12 +241,16 @@ def cmd_train(args) -> int:
             raise ValueError("--goal-obs and the goal options belong to a fresh run; --resume keeps the run's own")
         if getattr(args, "frame_stack", None) is not None:
             raise ValueError("--frame-stack belongs to a fresh run; --resume keeps the run's own (its env config)")
+        if getattr(args, "mix_mirror_prob", None) is not None:
+            raise ValueError("--mix-mirror-prob belongs to a fresh run; --resume keeps the run's own course stream")
         if args.init_from is not None:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
         check_new_run(run_dir)
+        if getattr(args, "mix_mirror_prob", None) is not None and args.course != "procgen":
+            raise ValueError("--mix-mirror-prob needs --course procgen (it mirrors the --mix courses)")
         env_cfg = build_env_config(args)
         trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args),
                               build_procgen_config(args) if args.course == "procgen" else None,

@@ -2,8 +2,8 @@
 
 Flies each candidate (a ``.pt`` checkpoint, an ``.onnx`` policy, or a folder of ``ckpt_*.pt``) from the
 course start with deterministic actions, on generated courses from seed 2,000,000 and on the shipped
-courses (static, dynamic, unknown, corridor, slalom, tiny) with episode seeds from 10,000: never Table 1's
-seeds, never the report's test courses. A ``.pt`` is flown from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
+courses (static, dynamic, unknown, corridor, slalom, tiny) and the mirror images of static, dynamic, slalom
+and tiny, with episode seeds from 10,000: never Table 1's seeds, never the report's test courses. A ``.pt`` is flown from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
 success (one per kind when goal-blind and goal-conditioned candidates are mixed: they fly different rows),
 and as its last line one JSON object; ``--out`` also writes that JSON (atomically).
 """
@@ -70,7 +70,7 @@ def cmd_validate(args) -> int:
     return 0
 
 
-ROW_OPTIONS = ("episodes", "fixed_episodes", "difficulties", "courses")
+ROW_OPTIONS = ("episodes", "fixed_episodes", "difficulties", "courses", "mirrored")
 """Options passed to :func:`scannav.eval.validation.validate` only when given. The library is not imported
 here, so that building the parser stays cheap for every ``scannav`` command."""
 
@@ -85,6 +85,8 @@ def register(sub) -> None:
     p.add_argument("--difficulties", type=_floats, help="comma-separated generator difficulties (default 0.5,1.0)")
     p.add_argument("--courses", type=_names, help="comma-separated fixed courses, names or YAML paths "
                    "(default static,dynamic,unknown,corridor,slalom,tiny)")
+    p.add_argument("--mirrored", type=_names, help="comma-separated fixed courses also flown as their mirror image "
+                   "(y -> -y), '' for none (default static,dynamic,slalom,tiny)")
     p.add_argument("--as", dest="flown_as", choices=("onnx", "pt"), default="onnx",
                    help="fly a .pt from its ONNX export (default) or from the checkpoint")
     p.add_argument("--noise", default="off", help="camera noise profile: off (default) or kinect")

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..world.course import Course
 from ..world.course_yaml import load_course
+from ..world.mirror import mirror_course
 from ..world.procgen import ProcgenConfig, generate_course
 from .noise import NoiseConfig
 
@@ -29,6 +30,8 @@ ANYWHERE = "anywhere"
 """The fourth entry of the spec of a goals-anywhere course: ``("gen", seed, difficulty, "anywhere")``."""
 ANYWHERE_DRAW_TAG = 0xA11
 """Whether generator seed ``g`` gives a goals-anywhere course is ``default_rng([g, ANYWHERE_DRAW_TAG])``'s draw."""
+MIRRORED = "mirrored"
+"""The third entry of the spec of a mirrored fixed course: ``("fixed", name, "mirrored")``."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,11 @@ class ProcgenEnvConfig:
     """Fixed courses (shipped names or YAML paths) also flown, e.g. ("static", "dynamic")."""
     mix_prob: float = 0.0
     """Share of episodes that fly one of ``mix_courses``."""
+    mix_mirror_prob: float = 0.0
+    """Share of the ``mix_courses`` episodes flown on the course's mirror image (y -> -y,
+    :func:`scannav.world.mirror.mirror_course`), so that a policy cannot learn a fixed course's turns by
+    heart: the shipped general flew static at 60% and its mirror image at 0% (reports/notes.md). Generated
+    courses need none: the generator draws every side with equal odds. 0 leaves every stream as it was."""
     curriculum: bool = False
     """Move the difficulty of new courses by the success rate of episodes on generated courses (episodes on
     ``mix_courses`` do not count: their success says nothing about the generated courses' difficulty)."""
@@ -77,7 +85,7 @@ class ProcgenEnvConfig:
             raise ValueError(f"ProcgenEnvConfig.{name} {why}, got {getattr(self, name)!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < TEST_SEED_BASE // STREAM_STRIDE:
             bad("seed", f"must be an integer in [0, {TEST_SEED_BASE // STREAM_STRIDE})")
-        for name in ("difficulty", "difficulty_spread", "mix_prob", "curriculum_up", "curriculum_down",
+        for name in ("difficulty", "difficulty_spread", "mix_prob", "mix_mirror_prob", "curriculum_up", "curriculum_down",
                      "curriculum_step", "noise_prob", "goal_anywhere_prob"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= 1):
@@ -90,6 +98,8 @@ class ProcgenEnvConfig:
             bad("curriculum_down", f"must be <= curriculum_up {self.curriculum_up}")
         if self.mix_prob > 0 and not self.mix_courses:
             bad("mix_prob", "needs mix_courses")
+        if self.mix_mirror_prob > 0 and not (self.mix_courses and self.mix_prob > 0):
+            bad("mix_mirror_prob", "needs mix_courses and mix_prob > 0")
         if not isinstance(self.mix_courses, tuple):
             bad("mix_courses", "must be a tuple of course names or paths")
 
@@ -126,7 +136,7 @@ class CourseStream:
             self.course(spec)
 
     # A spec names a course reproducibly: ("gen", generator seed, difficulty), ("gen", seed, difficulty,
-    # "anywhere") for a goals-anywhere course, or ("fixed", name).
+    # "anywhere") for a goals-anywhere course, ("fixed", name), or ("fixed", name, "mirrored").
     def _new_spec(self) -> tuple:
         cfg = self.cfg
         d = float(np.clip(self.difficulty - self.rng.uniform(0.0, cfg.difficulty_spread), 0.0, 1.0))
@@ -147,6 +157,8 @@ class CourseStream:
             if spec[0] == "gen":
                 gen = replace(self.cfg.generator, goal_anywhere=True) if spec[3:] == (ANYWHERE,) else self.cfg.generator
                 self._cache[spec] = generate_course(spec[1], spec[2], gen)
+            elif spec[2:] == (MIRRORED,):
+                self._cache[spec] = mirror_course(load_course(spec[1]))
             else:
                 self._cache[spec] = load_course(spec[1])
         return self._cache[spec]
@@ -155,7 +167,11 @@ class CourseStream:
         """The spec of the next episode's course."""
         cfg = self.cfg
         if cfg.mix_courses and self.rng.random() < cfg.mix_prob:
-            return ("fixed", cfg.mix_courses[int(self.rng.integers(len(cfg.mix_courses)))])
+            name = cfg.mix_courses[int(self.rng.integers(len(cfg.mix_courses)))]
+            # Drawn only when asked for, so that a stream without mirroring makes the same draws as before.
+            if cfg.mix_mirror_prob > 0 and self.rng.random() < cfg.mix_mirror_prob:
+                return ("fixed", name, MIRRORED)
+            return ("fixed", name)
         if cfg.pool_size == 0:
             return self._new_spec()
         return self.pool[int(self.rng.integers(len(self.pool)))]
@@ -200,5 +216,5 @@ class CourseStream:
 def _spec(s) -> tuple:
     """A spec from its checkpoint form (a list)."""
     if s[0] != "gen":
-        return ("fixed", str(s[1]))
+        return ("fixed", str(s[1])) + ((MIRRORED,) if len(s) > 2 and s[2] == MIRRORED else ())
     return ("gen", int(s[1]), float(s[2])) + ((ANYWHERE,) if len(s) > 3 and s[3] == ANYWHERE else ())

@@ -47,6 +47,8 @@ from typing import Mapping, Sequence
 
 from ..env.noise import NoiseConfig
 from ..env.procgen_env import STREAM_STRIDE, TEST_SEED_BASE
+from ..world.course_yaml import load_course
+from ..world.mirror import mirror_course
 from .episodes import EpisodeRecord, fly_episode
 from .evaluate import EvalResult, end_sites, make_eval_env, policy_env_config, summarize
 
@@ -94,6 +96,9 @@ class CourseSpec:
     episode_seed_base: int = 0
     """Reset seed of episode 0 (episode ``k`` is reset with ``episode_seed_base + k``). The report and
     Table 1 fly seeds from 0; validation (:mod:`scannav.eval.validation`) flies its own range."""
+    mirrored: bool = False
+    """Fly the fixed course's mirror image (y -> -y, :func:`scannav.world.mirror.mirror_course`) instead:
+    a course the policy has not learned by heart even when it trained on the course itself."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.label, str) or not self.label.strip():
@@ -122,6 +127,11 @@ class CourseSpec:
                              f"got {self.episode_seed_base!r}")
         if not isinstance(self.final_goal_only, bool):
             raise ValueError(f"CourseSpec {self.label!r}: final_goal_only must be a bool, got {self.final_goal_only!r}")
+        if not isinstance(self.mirrored, bool):
+            raise ValueError(f"CourseSpec {self.label!r}: mirrored must be a bool, got {self.mirrored!r}")
+        if self.mirrored and self.course is None:
+            raise ValueError(f"CourseSpec {self.label!r}: mirrored applies to a fixed course; generated courses "
+                             "draw every side with equal odds already")
         if self.goal_input not in (None, True, False):
             raise ValueError(f"CourseSpec {self.label!r}: goal_input must be None, True or False, "
                              f"got {self.goal_input!r}")
@@ -301,7 +311,7 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
             if progress is not None:
                 progress.update(1)
     else:
-        env = make_eval_env(spec.course, cfg)
+        env = make_eval_env(mirror_course(load_course(spec.course)) if spec.mirrored else spec.course, cfg)
         try:
             policy.check_compatible(env.observation_space)
             _check_waypoints(spec, env)

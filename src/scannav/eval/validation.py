@@ -45,6 +45,11 @@ DEFAULT_DIFFICULTIES = (0.5, 1.0)
 DEFAULT_FIXED_COURSES = ("static", "dynamic", "unknown", "corridor", "slalom", "tiny")
 """Fixed courses of the default validation rows: the report's three, and the three other shipped courses,
 hand-built like a user's YAML course and flown by no generalist or navigator in training."""
+DEFAULT_MIRRORED_COURSES = ("static", "dynamic", "slalom", "tiny")
+"""Fixed courses also flown as their mirror image (y -> -y, :func:`scannav.world.mirror.mirror_course`): the
+shipped general flew static at 60-70% and its mirror image at 0%, so a course a policy trained on says little
+about a course built from the same elements (reports/notes.md). Corridor is its own mirror image; unknown's
+rows already take the longest."""
 FLOWN_AS = ("onnx", "pt")
 """How a ``.pt`` candidate is flown: from its ONNX export (default) or from the checkpoint itself."""
 
@@ -52,16 +57,18 @@ FLOWN_AS = ("onnx", "pt")
 def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int = 20,
                      difficulties: Sequence[float] = DEFAULT_DIFFICULTIES,
                      courses: Sequence[str] = DEFAULT_FIXED_COURSES,
-                     waypoint_spacing_m: float = ROW_WAYPOINT_SPACING_M) -> list[CourseSpec]:
+                     waypoint_spacing_m: float = ROW_WAYPOINT_SPACING_M,
+                     mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES) -> list[CourseSpec]:
     """The validation rows for a policy with (``goal_input``) or without a goal input.
 
     ``episodes`` generated courses per difficulty, ``fixed_episodes`` episodes per fixed course (0 leaves
-    the fixed courses out). On ``unknown`` a goal-conditioned policy gets waypoints every
+    the fixed courses out), of each of ``courses`` and then of the mirror image of each of ``mirrored``
+    (rows labelled "<course>, mirrored"). On ``unknown`` a goal-conditioned policy gets waypoints every
     ``waypoint_spacing_m`` of the route. ValueError names a bad argument."""
     for name, n, lo in (("episodes", episodes, 1), ("fixed_episodes", fixed_episodes, 0)):
         if isinstance(n, bool) or not isinstance(n, int) or not lo <= n <= MAX_VALIDATION_EPISODES:
             raise ValueError(f"validation: {name} must be an integer in [{lo}, {MAX_VALIDATION_EPISODES}], got {n!r}")
-    if not difficulties and (fixed_episodes == 0 or not courses):
+    if not difficulties and (fixed_episodes == 0 or not (courses or mirrored)):
         raise ValueError("validation: no rows (no difficulties, and no fixed courses or fixed_episodes=0)")
     specs = []
     for d in difficulties:
@@ -70,14 +77,14 @@ def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int =
         specs.append(CourseSpec(f"procgen d={float(d):.1f}", difficulty=float(d), episodes=episodes,
                                 seed_base=VALIDATION_SEED_BASE, episode_seed_base=VALIDATION_EPISODE_SEED_BASE))
     if fixed_episodes:
-        for c in courses:
+        for c, mirror in [(c, False) for c in courses] + [(c, True) for c in mirrored]:
             if not isinstance(c, str) or not c.strip():
                 raise ValueError(f"validation: a fixed course must be a course name or YAML path, got {c!r}")
             waypoints = goal_input and c == "unknown"
             label = f"{c}, {waypoint_spacing_m:g} m waypoints" if waypoints else c
-            specs.append(CourseSpec(label, course=c, episodes=fixed_episodes,
+            specs.append(CourseSpec(label + (", mirrored" if mirror else ""), course=c, episodes=fixed_episodes,
                                     waypoint_spacing_m=waypoint_spacing_m if waypoints else None,
-                                    episode_seed_base=VALIDATION_EPISODE_SEED_BASE))
+                                    episode_seed_base=VALIDATION_EPISODE_SEED_BASE, mirrored=mirror))
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         raise ValueError(f"validation: rows must be unique, got {labels}")
@@ -154,7 +161,7 @@ def _load(path: Path, flown_as: str, tmp: Path):
 
 def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes: int = 20,
              difficulties: Sequence[float] = DEFAULT_DIFFICULTIES, courses: Sequence[str] = DEFAULT_FIXED_COURSES,
-             flown_as: str = "onnx", noise: NoiseConfig = NOISE_OFF, noise_name: str = "off",
+             mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES, flown_as: str = "onnx", noise: NoiseConfig = NOISE_OFF, noise_name: str = "off",
              max_steps: int | None = None, progress=None, on_result=None) -> list[CandidateResult]:
     """Fly every candidate of ``paths`` (:func:`expand_candidates`) on its :func:`validation_specs`.
 
@@ -170,7 +177,8 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
         for p in files:
             t0 = time.perf_counter()
             policy, how = _load(p, flown_as, Path(td))
-            specs = validation_specs(has_goal_input(policy), episodes, fixed_episodes, difficulties, courses)
+            specs = validation_specs(has_goal_input(policy), episodes, fixed_episodes, difficulties, courses,
+                                     mirrored=mirrored)
             loaded.append((p, policy, how, specs, time.perf_counter() - t0))
         for p, policy, how, specs, t_load in loaded:
             t0 = time.perf_counter()
