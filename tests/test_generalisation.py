@@ -131,7 +131,8 @@ def test_kinect_profile_is_the_issues():
 def test_rows_flown(flown):
     rows, seen = flown
     labels = [s.label for s in G.default_specs(EPISODES) if not s.needs_goal]
-    assert labels == ["unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic"]
+    assert labels == ["unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic", "static, mirrored",
+                      "dynamic, mirrored"]
     assert [(r.spec.label, r.noise) for r in rows] == [(lb, n) for lb in labels for n in ("off", "kinect")]
     for r in rows:
         assert r.result.episodes == EPISODES and r.controller == "general" == r.result.controller
@@ -208,9 +209,10 @@ def test_section_without_general(flown, tmp_path):
     assert body[0][:2] == ["general", "not shipped yet (no general.onnx or general.pt in pol)"]
     assert body[1][:2] == ["navigator", "not shipped yet (no navigator.onnx or navigator.pt in pol)"]
     specialist = [ln for ln in body[2:]]
-    assert len(specialist) == 2 * 5 * 2  # 2 policies x 5 course sets x 2 noise profiles
+    assert len(specialist) == 2 * 7 * 2  # 2 policies x 7 course sets x 2 noise profiles
     assert {ln[2] for ln in specialist} == {"off", "kinect"}
-    assert [ln[1] for ln in specialist[:10:2]] == ["unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic"]
+    assert [ln[1] for ln in specialist[:14:2]] == ["unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic",
+                                                   "static, mirrored", "dynamic, mirrored"]
     for ln in specialist:
         assert re.fullmatch(r"\*\*\d+%\*\*", ln[4]) and ln[5] == ln[6] == "-" and ln[11] == "0"
         assert all(re.fullmatch(r"\d+%", c) for c in ln[8:11])
@@ -231,9 +233,10 @@ def test_section_with_general(flown, tmp_path):
                                        tmp_path, SECTIONS[1]))
     body = _table_lines(md)[2:]
     general = [ln for ln in body if ln[0] == "general"]
-    assert len(general) == 10 and len(body) == 31  # + the navigator's "not shipped yet" line
-    assert [ln[5] for ln in general if ln[2] == "off"] == [">= 50%", ">= 80%", ">= 60%", ">= 90%", ">= 80%"]
-    assert all(ln[5] == ">= 0.9 x off" for ln in general if ln[2] == "kinect")
+    assert len(general) == 14 and len(body) == 43  # + the navigator's "not shipped yet" line
+    # The mirrored rows have no target (issue 14 sets none for them).
+    assert [ln[5] for ln in general if ln[2] == "off"] == [">= 50%", ">= 80%", ">= 60%", ">= 90%", ">= 80%", "-", "-"]
+    assert [ln[5] for ln in general if ln[2] == "kinect"] == [">= 0.9 x off"] * 5 + ["-", "-"]
     assert re.search(r"\d+ of 10 general-policy targets met", md)
     assert "| Courses | general (off / Kinect) | static (off / Kinect) | dynamic (off / Kinect) |" in md
     assert "- general: flown from `general.onnx`; trained on general (unknown is zero-shot); goal-blind;" in md
@@ -260,10 +263,10 @@ def test_loading_lists_a_missing_general(tmp_path):
     static = loaded[2][0]
     assert static.path.name == "static.pt" and static.trained_on == "static" and static.zero_shot is True
     assert static.goal_input is False and loaded[1][0].goal_input is None
-    # The goal-blind static policy flies 5 of the 7 rows (not the two waypoint rows).
-    assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * 5 * EPISODES * 2
+    # The goal-blind static policy flies 7 of the 9 rows (not the two waypoint rows).
+    assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * 7 * EPISODES * 2
     assert RG.episodes_to_fly(loaded + [(RG.PolicyFlights("navigator", Path("n.pt")), _goal_policy())],
-                              G.default_specs(EPISODES)) == (5 + 6) * EPISODES * 2
+                              G.default_specs(EPISODES)) == (7 + 8) * EPISODES * 2
     # The .onnx is preferred where both are shipped (the held-out courses are flown with the .onnx).
     (tmp_path / "static.onnx").write_bytes(b"")
     assert RG.policy_file("static", tmp_path).name == "static.onnx" and RG.policy_file("general", tmp_path) is None
@@ -288,7 +291,8 @@ def test_training_courses_of_a_procgen_run():
 def test_waypoint_specs_are_validated():
     specs = {s.label: s for s in G.default_specs(EPISODES)}
     assert list(specs) == ["unknown", "unknown, 5 m waypoints", "unknown, final goal only", "procgen d=0.5",
-                           "procgen d=1.0", "static", "dynamic"]
+                           "procgen d=1.0", "static", "dynamic", "static, mirrored", "dynamic, mirrored"]
+    assert [s.mirrored for s in specs.values()] == [False] * 7 + [True] * 2
     wp, final, plain = specs[G.UNKNOWN_WAYPOINTS], specs[G.UNKNOWN_FINAL_GOAL], specs["unknown"]
     assert wp.waypoint_spacing_m == 5.0 and wp.spacing_m() == 5.0 and wp.needs_goal and wp.course == "unknown"
     assert final.final_goal_only and final.spacing_m() == G.FINAL_GOAL_ONLY_SPACING_M and final.needs_goal
@@ -320,7 +324,7 @@ def test_goal_blind_policy_skips_the_waypoint_rows():
     specs = G.default_specs(EPISODES)
     assert not G.has_goal_input(blind) and G.has_goal_input(_goal_policy())
     assert [s.label for s in G.specs_for(blind, specs)] == ["unknown", "procgen d=0.5", "procgen d=1.0", "static",
-                                                           "dynamic"]
+                                                           "dynamic", "static, mirrored", "dynamic, mirrored"]
     assert [s.label for s in G.specs_for(_goal_policy(), specs)] == [s.label for s in specs[1:]]
     goal_rows = [s for s in specs if s.needs_goal]
     with pytest.raises(ValueError, match="flies none of the specs"):
@@ -394,7 +398,7 @@ def test_section_with_navigator(flown, flown_nav, tmp_path):
     nav = [ln for ln in body if ln[0] == "navigator"]
     assert [(ln[1], ln[2]) for ln in nav] == [(s.label, n) for s in G.default_specs(EPISODES)[1:]
                                               for n in ("off", "kinect")]
-    assert [ln[5] for ln in nav if ln[2] == "off"] == [">= 90%", "-", ">= 95%", ">= 85%", ">= 95%", ">= 90%"]
+    assert [ln[5] for ln in nav if ln[2] == "off"] == [">= 90%", "-", ">= 95%", ">= 85%", ">= 95%", ">= 90%", "-", "-"]
     assert all(ln[5] == ln[6] == "-" for ln in nav if ln[2] == "kinect")
     assert all(ln[6] in ("met", "not met") for ln in nav if ln[2] == "off" and ln[5] != "-")
     assert re.search(r"\d+ of 5 navigator targets met \(issue 17", md)

@@ -183,7 +183,9 @@ def default_specs(episodes: int = 100) -> tuple[CourseSpec, ...]:
 
     Issue 14's: unknown (zero-shot; goal-blind policies), test courses at difficulty 0.5 and 1.0, static,
     dynamic. Issue 17's for goal-conditioned policies: unknown with waypoints every 5 m of its route, and unknown
-    with the final goal only; they fly the test courses, static and dynamic with their own waypoint spacing."""
+    with the final goal only; they fly the test courses, static and dynamic with their own waypoint spacing.
+    Then static and dynamic mirrored (y -> -y): built from the same elements as the courses the specialists
+    learned, but with every turn the other way, so they tell a learned route from learned seeing."""
     return (CourseSpec("unknown", course="unknown", episodes=episodes, goal_input=False),
             CourseSpec(UNKNOWN_WAYPOINTS, course="unknown", episodes=episodes,
                        waypoint_spacing_m=ROW_WAYPOINT_SPACING_M),
@@ -191,7 +193,9 @@ def default_specs(episodes: int = 100) -> tuple[CourseSpec, ...]:
             CourseSpec("procgen d=0.5", difficulty=0.5, episodes=episodes),
             CourseSpec("procgen d=1.0", difficulty=1.0, episodes=episodes),
             CourseSpec("static", course="static", episodes=episodes),
-            CourseSpec("dynamic", course="dynamic", episodes=episodes))
+            CourseSpec("dynamic", course="dynamic", episodes=episodes),
+            CourseSpec("static, mirrored", course="static", episodes=episodes, mirrored=True),
+            CourseSpec("dynamic, mirrored", course="dynamic", episodes=episodes, mirrored=True))
 
 
 def training_seed_range() -> range:
