@@ -125,13 +125,28 @@ def test_bad_mirror_settings_are_named(kwargs, match):
         ProcgenEnvConfig(**kwargs)
 
 
-def test_the_train_cli_refuses_mirroring_where_it_means_nothing(tmp_path):
+def test_the_train_cli_trains_on_mirrored_mix_courses(tmp_path, capsys):
+    """`--mix-mirror-prob` reaches ProcgenEnvConfig (config.json) and the fast path flies mirrored episodes;
+    it is refused where it means nothing, before anything is written."""
+    from scannav import runs
     from scannav.cli import main as cli_main
 
-    base = ["--runs-dir", str(tmp_path), "--total-steps", "10", "--no-progress"]
+    rd = str(tmp_path)
+    args = ["train", "--course", "procgen", "--obs", "depth", "--envs", "2", "--horizon", "16", "--threads", "1",
+            "--no-progress", "--total-steps", "64", "--pool", "2", "--runs-dir", rd]
+    assert cli_main([*args, "--name", "m", "--mix", "tiny", "--mix-prob", "1.0", "--mix-mirror-prob", "1.0"]) == 0
+    cfg = runs.read_run_config(tmp_path / "m")
+    assert cfg["procgen"]["mix_mirror_prob"] == 1.0 and cfg["procgen"]["mix_courses"] == ["tiny"]
+    state = runs.load_checkpoint(runs.latest_checkpoint(tmp_path / "m"))["extra"]["env_state"]
+    assert state["specs"] == [["fixed", "tiny", MIRRORED]] * 2  # every sub-env flew tiny's mirror image
+    capsys.readouterr()
+    base = ["--runs-dir", str(tmp_path / "x"), "--total-steps", "10", "--no-progress"]
     assert cli_main(["train", "--course", "tiny", "--mix-mirror-prob", "0.5", *base]) == 2
-    assert cli_main(["train", "--course", "procgen", "--name", "r", "--resume", "--mix-mirror-prob", "0.5", *base]) == 2
-    assert not any(tmp_path.iterdir())  # nothing written
+    assert "needs --course procgen" in capsys.readouterr().err
+    assert cli_main(["train", "--course", "procgen", "--name", "m", "--resume", "--mix-mirror-prob", "0.5",
+                     "--runs-dir", rd, "--no-progress"]) == 2
+    assert "belongs to a fresh run" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()  # nothing written
 
 
 def test_a_course_spec_mirrors_fixed_courses_only():
