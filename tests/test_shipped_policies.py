@@ -52,7 +52,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
-               "general": [("procgen", 40, 0.3), ("static", 20, 0.15)],
+               "general": [("procgen", 40, 0.3), ("static", 20, 0.1)],
                "navigator": [("procgen", 40, 0.25), ("static", 20, 0.45)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
@@ -72,11 +72,12 @@ General and navigator are snapshots of runs still training (issues 14 and 17 sta
 far off), and their bars are regression bars, not the issues' targets: an untrained or broken policy scores
 0 on every row. Measured on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
 MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10.
-General (general-s2 checkpoint 680, shipped 2026-12-21) on test courses 5 / 7 / 5 / 7 (24/40), other
-kernels 6 / 6 / 3 / 5 (20/40): the bar of 12/40 fails for a policy at 50 % with a binomial probability of
-about 0.3 %; on static (seeds 0-19) 4 / 7 (11/20), other kernels 2 / 5 (7/20): the bar of 3/20 fails at
-35 % with a probability of about 1.2 % (at the pooled 45 %: 0.09 %); dynamic 0/20 with both (no row: issue
-14 asks for 8 of 10).
+General (general-m2 checkpoint 400, shipped 2026-12-21) on test courses 5 / 7 / 6 / 4 (22/40), other
+kernels 5 / 4 / 7 / 5 (21/40): the bar of 12/40 fails for a policy at 50 % with a binomial probability of
+about 0.3 %; on static (seeds 0-19) 6 / 4 (10/20), other kernels 0 / 4 (4/20): it no longer learns static's
+turns by heart (it trained on static mirrored too), so static is a volatile row, and the bar is 2/20, which
+fails at the pooled 35 % with a probability of about 0.2 %; dynamic 0/20 with both (no row: issue 14 asks
+for 8 of 10).
 Navigator (navigator-s0 checkpoint 770, shipped 2026-12-18) on test courses 8 / 5 / 5 / 5 (23/40), other
 kernels 7 / 5 / 4 / 3 (19/40): the bar of 10/40 fails for a policy at 47.5 % with a binomial probability
 of about 0.1 %. Navigator on static (seeds 0-19) 8 / 7 (15/20) with both kernel sets: the bar of 9/20 fails
