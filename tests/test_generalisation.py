@@ -221,6 +221,7 @@ def test_section_without_general(flown, tmp_path):
     assert "Not drawn: the navigator is not shipped yet." in md and "navigator targets met" not in md
     # The waypoint rows are described, but nobody flew them: no summary line for them.
     assert f"- {G.UNKNOWN_WAYPOINTS}: {EPISODES} episodes on the `unknown` course" in md
+    assert f"- static, mirrored: {EPISODES} episodes on the mirror image (y -> -y) of the `static` course" in md
     assert f"| {G.UNKNOWN_WAYPOINTS} |" not in md
     assert "none of the" in md and "ground-truth contact" in md
     assert "Where failed episodes ended" in md and "- static / procgen d=0.5 / noise off:" in md

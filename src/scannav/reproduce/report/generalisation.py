@@ -331,7 +331,8 @@ def section_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpe
             row = (f"{s.label}: {s.episodes} generated test courses at difficulty {s.difficulty:.1f}, one "
                    f"episode each (generator seeds {s.seed_base}..{s.seed_base + s.episodes - 1})")
         else:
-            row = f"{s.label}: {s.episodes} episodes on the `{s.course}` course (seeds 0..{s.episodes - 1})"
+            where = f"the mirror image (y -> -y) of the `{s.course}` course" if s.mirrored else f"the `{s.course}` course"
+            row = f"{s.label}: {s.episodes} episodes on {where} (seeds 0..{s.episodes - 1})"
         if s.final_goal_only:
             row += "; goal-conditioned policies only, the goal centre their only waypoint"
         elif s.waypoint_spacing_m is not None:
