@@ -16,7 +16,7 @@ import numpy as np
 
 from ..world.course import Course
 from ..world.course_yaml import load_course
-from ..world.mirror import mirror_course
+from ..world.mirror import load_mirrored
 from ..world.procgen import ProcgenConfig, generate_course
 from .noise import NoiseConfig
 
@@ -85,8 +85,8 @@ class ProcgenEnvConfig:
             raise ValueError(f"ProcgenEnvConfig.{name} {why}, got {getattr(self, name)!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < TEST_SEED_BASE // STREAM_STRIDE:
             bad("seed", f"must be an integer in [0, {TEST_SEED_BASE // STREAM_STRIDE})")
-        for name in ("difficulty", "difficulty_spread", "mix_prob", "mix_mirror_prob", "curriculum_up", "curriculum_down",
-                     "curriculum_step", "noise_prob", "goal_anywhere_prob"):
+        for name in ("difficulty", "difficulty_spread", "mix_prob", "mix_mirror_prob", "curriculum_up",
+                     "curriculum_down", "curriculum_step", "noise_prob", "goal_anywhere_prob"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= 1):
                 bad(name, "must be a number in [0, 1]")
@@ -158,7 +158,7 @@ class CourseStream:
                 gen = replace(self.cfg.generator, goal_anywhere=True) if spec[3:] == (ANYWHERE,) else self.cfg.generator
                 self._cache[spec] = generate_course(spec[1], spec[2], gen)
             elif spec[2:] == (MIRRORED,):
-                self._cache[spec] = mirror_course(load_course(spec[1]))
+                self._cache[spec] = load_mirrored(spec[1])
             else:
                 self._cache[spec] = load_course(spec[1])
         return self._cache[spec]

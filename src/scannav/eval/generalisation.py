@@ -47,8 +47,7 @@ from typing import Mapping, Sequence
 
 from ..env.noise import NoiseConfig
 from ..env.procgen_env import STREAM_STRIDE, TEST_SEED_BASE
-from ..world.course_yaml import load_course
-from ..world.mirror import mirror_course
+from ..world.mirror import load_mirrored
 from .episodes import EpisodeRecord, fly_episode
 from .evaluate import EvalResult, end_sites, make_eval_env, policy_env_config, summarize
 
@@ -315,7 +314,7 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
             if progress is not None:
                 progress.update(1)
     else:
-        env = make_eval_env(mirror_course(load_course(spec.course)) if spec.mirrored else spec.course, cfg)
+        env = make_eval_env(load_mirrored(spec.course) if spec.mirrored else spec.course, cfg)
         try:
             policy.check_compatible(env.observation_space)
             _check_waypoints(spec, env)

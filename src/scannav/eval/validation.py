@@ -161,7 +161,8 @@ def _load(path: Path, flown_as: str, tmp: Path):
 
 def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes: int = 20,
              difficulties: Sequence[float] = DEFAULT_DIFFICULTIES, courses: Sequence[str] = DEFAULT_FIXED_COURSES,
-             mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES, flown_as: str = "onnx", noise: NoiseConfig = NOISE_OFF, noise_name: str = "off",
+             mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES, flown_as: str = "onnx",
+             noise: NoiseConfig = NOISE_OFF, noise_name: str = "off",
              max_steps: int | None = None, progress=None, on_result=None) -> list[CandidateResult]:
     """Fly every candidate of ``paths`` (:func:`expand_candidates`) on its :func:`validation_specs`.
 

@@ -331,7 +331,9 @@ def section_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpe
             row = (f"{s.label}: {s.episodes} generated test courses at difficulty {s.difficulty:.1f}, one "
                    f"episode each (generator seeds {s.seed_base}..{s.seed_base + s.episodes - 1})")
         else:
-            where = f"the mirror image (y -> -y) of the `{s.course}` course" if s.mirrored else f"the `{s.course}` course"
+            where = f"the `{s.course}` course"
+            if s.mirrored:
+                where = "the mirror image (y -> -y) of " + where
             row = f"{s.label}: {s.episodes} episodes on {where} (seeds 0..{s.episodes - 1})"
         if s.final_goal_only:
             row += "; goal-conditioned policies only, the goal centre their only waypoint"
