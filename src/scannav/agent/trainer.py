@@ -202,6 +202,11 @@ class Trainer:
         overrides: dict[str, Any] = {k: int(v) for k, v in (("total_env_steps", total_env_steps),
                                                              ("torch_threads", torch_threads)) if v is not None}
         overrides.update({k: str(v) for k, v in (("device", device), ("amp", amp)) if v is not None})
+        if config.ppo.anneal_lr and overrides.get("total_env_steps", config.total_env_steps) != config.total_env_steps:
+            # The annealed rate is a function of total_env_steps: a new total moves the schedule's end.
+            warnings.warn(f"resume from {path}: the learning rate anneals to 0 at total_env_steps, which changes "
+                          f"from {config.total_env_steps} to {overrides['total_env_steps']}: the schedule jumps",
+                          stacklevel=2)
         if overrides:
             config = TrainConfig.from_dict({**config.to_dict(), **overrides})
         run_config = {**data["run_config"], **(run_config_update or {})}

@@ -61,6 +61,9 @@ def register(sub) -> None:
     t.add_argument("--epochs", type=int, default=4, help="PPO epochs per update (default: 4)")
     t.add_argument("--minibatches", type=int, default=4, help="minibatches per epoch (default: 4)")
     t.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate (default: 3e-4)")
+    t.add_argument("--anneal-lr", action="store_true",
+                   help="anneal the learning rate linearly from --lr to 0 at --total-steps (as CleanRL): a fine-tune "
+                        "that ends on a settled policy; a resume must pass the run's --total-steps to keep the schedule")
     t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
     t.add_argument("--gae-lambda", type=float, default=0.95, help="GAE λ (default: 0.95)")
     t.add_argument("--clip", type=float, default=0.2, help="clip ε of the surrogate (default: 0.2, paper)")
@@ -139,7 +142,7 @@ def build_train_config(args):
     from ..agent.config import PPOConfig, TrainConfig
 
     ppo = PPOConfig(rollout_mode=args.rollout, horizon_steps=args.horizon, update_epochs=args.epochs,
-                    num_minibatches=args.minibatches, learning_rate=args.lr, gamma=args.gamma,
+                    num_minibatches=args.minibatches, learning_rate=args.lr, anneal_lr=args.anneal_lr, gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
     return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, bf16=args.bf16,
@@ -245,6 +248,8 @@ def cmd_train(args) -> int:
             raise ValueError("--mix-mirror-prob belongs to a fresh run; --resume keeps the run's own course stream")
         if args.init_from is not None:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
+        if args.anneal_lr:
+            raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
