@@ -128,6 +128,9 @@ def register(sub) -> None:
     g.add_argument("--mix-mirror-prob", type=float, default=None, metavar="P",
                    help="share of the --mix episodes flown on the course's mirror image (y -> -y), so that its "
                         "turns cannot be learned by heart (default: 0)")
+    g.add_argument("--hall-prob", type=float, default=None, metavar="P",
+                   help="share of generated courses laid out as one hall, as the paper's static and dynamic courses "
+                        "(one width, open junctions, no turns, stairs or corridors; default: 0)")
     g.add_argument("--noise-dr", action="store_true", help="camera noise with parameters drawn per episode "
                    "(domain randomisation, paper §6.2)")
     g.add_argument("--course-seed", type=int, default=None, help="course stream seed, 0..9 (default: --seed)")
@@ -160,6 +163,10 @@ def build_procgen_config(args):
     optional = {} if args.goal_anywhere_prob is None else {"goal_anywhere_prob": args.goal_anywhere_prob}
     if args.mix_mirror_prob is not None:
         optional["mix_mirror_prob"] = args.mix_mirror_prob
+    if args.hall_prob is not None:
+        from ..world.procgen import ProcgenConfig
+
+        optional["generator"] = ProcgenConfig(hall_prob=args.hall_prob)
     return ProcgenEnvConfig(seed=args.seed if args.course_seed is None else args.course_seed,
                             difficulty=args.difficulty, pool_size=args.pool, refresh_every_episodes=args.refresh_every,
                             mix_courses=mix, mix_prob=args.mix_prob, curriculum=args.curriculum,
@@ -246,6 +253,8 @@ def cmd_train(args) -> int:
             raise ValueError("--frame-stack belongs to a fresh run; --resume keeps the run's own (its env config)")
         if getattr(args, "mix_mirror_prob", None) is not None:
             raise ValueError("--mix-mirror-prob belongs to a fresh run; --resume keeps the run's own course stream")
+        if getattr(args, "hall_prob", None) is not None:
+            raise ValueError("--hall-prob belongs to a fresh run; --resume keeps the run's own course stream")
         if args.init_from is not None:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         if args.anneal_lr:
@@ -256,6 +265,8 @@ def cmd_train(args) -> int:
         check_new_run(run_dir)
         if getattr(args, "mix_mirror_prob", None) is not None and args.course != "procgen":
             raise ValueError("--mix-mirror-prob needs --course procgen (it mirrors the --mix courses)")
+        if getattr(args, "hall_prob", None) is not None and args.course != "procgen":
+            raise ValueError("--hall-prob needs --course procgen (it lays out generated courses)")
         env_cfg = build_env_config(args)
         trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args),
                               build_procgen_config(args) if args.course == "procgen" else None,

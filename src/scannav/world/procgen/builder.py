@@ -103,6 +103,8 @@ class _Builder:
         self.cruise = float(rng.uniform(1.2, 1.7))
         self.room = top_room_m
         """Height from a floor to the course top, metres."""
+        self.hall_half_m: float | None = None
+        """A one-hall course's shared half width, metres (``ProcgenConfig.hall_prob``); None: each module draws its own."""
         self.wall_color = _color(rng, P.COLOR_WALL)
         self.floor_color = _color(rng, P.COLOR_FLOOR, 30)
         self.n = 0
@@ -127,8 +129,12 @@ class _Builder:
                 return True
         return False
 
+    def width(self, lo_m: float, hi_m: float) -> float:
+        """A module's half width: uniform in [lo_m, hi_m], or the one-hall course's shared half width."""
+        return self.hall_half_m if self.hall_half_m is not None else self.u(lo_m, hi_m)
+
     def hall(self, kind: str, lo_len: float, hi_len: float) -> Module:
-        hw = self.u(2.0, _lerp(4.5, 3.0, self.d))
+        hw = self.width(2.0, _lerp(4.5, 3.0, self.d))
         return Module(kind, self.u(lo_len, hi_len), hw)
 
     def begin(self, m: Module) -> None:

@@ -9,6 +9,8 @@ GAP_MIN_M = 1.2
 the onboard detector's 0.45 m collision threshold (paper §3) plus the drone's tracking error."""
 WALL_T_M = 0.2
 """Thickness of the generated walls, metres."""
+HALL_HALF_M = (3.5, 4.5)
+"""Range of a one-hall course's half width, metres (the paper's courses: a 9 m hall, half width 4.5 m)."""
 STOREY_M = 3.7
 """Floor-to-floor height between storeys: 3.5 m of room plus a 0.2 m slab, metres."""
 
@@ -50,5 +52,10 @@ class ProcgenConfig:
     """"Goals anywhere" (goal-conditioned navigator, beyond the paper): cut the generated route to a random
     section of at least ``goal_anywhere_min_m``, start at its beginning, put the goal region around its end,
     keep the areas it passes through, and drop the H sign (:mod:`scannav.world.procgen.anywhere`)."""
+    hall_prob: float = 0.0
+    """Chance that a course is laid out as one hall, as the paper's static and dynamic courses (§4.1, Figures
+    5-8): every module shares one half width (``HALL_HALF_M``), so the junctions between them are open and
+    the areas follow each other down a single hall to the H; no turns, staircases or corridors. 0 (the
+    default) draws nothing for it, so every seed gives the course it gave before the option existed."""
     goal_anywhere_min_m: float = 6.0
     """Shortest route section of a goals-anywhere course, metres (the whole route if that is shorter)."""

@@ -187,6 +187,8 @@ def _plan(b: _Builder) -> list[tuple[str, str]]:
     cfg, rng = b.cfg, b.rng
     vocab = [m for m in cfg.modules if m in OBSTACLE_BUILDERS and (cfg.movers or m != "movers")]
     topo = [m for m in cfg.modules if m in TOPOLOGY_MODULES]
+    if b.hall_half_m is not None:  # one hall (ProcgenConfig.hall_prob): straight on, one width, no building interiors
+        vocab, topo = [m for m in vocab if m != "corridor"] or vocab, []
     n = int(round(_lerp(cfg.min_obstacle_modules, cfg.max_obstacle_modules, b.d))) + int(rng.integers(0, 2))
     p_topo = min(0.9, cfg.topology_prob * (0.5 + b.d))
     plan: list[tuple[str, str]] = []

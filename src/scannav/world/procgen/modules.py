@@ -212,7 +212,7 @@ def _movers(b: _Builder) -> Module:
     As in the paper's dynamic course, a moving wall covers half the hall and slides over the other
     half, and a net rises high enough to leave a gap below it: the drone waits for its moment.
     """
-    m = Module("movers", b.u(8.0, 12.0), b.u(3.0, 4.5))
+    m = Module("movers", b.u(8.0, 12.0), b.width(3.0, 4.5))
     hw = m.half_width_m
     n = 1 + int(b.d > 0.6)
     b.begin(m)
@@ -330,7 +330,7 @@ def _stairs(b: _Builder, up: bool) -> Module:
 
 def _goal_module(b: _Builder) -> Module:
     """The last cell: the red H sign on its closed end wall (paper §3), the goal region in front of it."""
-    m = Module("goal", b.u(3.5, 5.0), b.u(1.6, 3.0))
+    m = Module("goal", b.u(3.5, 5.0), b.width(1.6, 3.0))  # in one hall: the end of the hall, the H on its end wall
     m.route += [(0.0, 0.0, b.cruise), (m.length_m - 1.3, 0.0, b.cruise)]
     m.elements.append({"type": "sign", "name": "goal_sign",
                        "center": [_rounded(m.length_m - WALL_T_M - 0.05), 0.0, _rounded(b.cruise)],
