@@ -16,15 +16,17 @@ from scannav.eval.evaluate import make_eval_env
 from scannav.policies import POLICY_DIR
 from scannav.world.course_yaml import load_course
 from scannav.world.mirror import mirror_course
-from scannav.world.procgen import generate_course
+from scannav.world.procgen import ProcgenConfig, generate_course
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 GENERAL_PT = Path(POLICY_DIR) / "general.pt"
 GENERAL_ONNX = Path(POLICY_DIR) / "general.onnx"
-SMALL = dict(episodes=2, fixed_episodes=2, difficulties=(0.5,), courses=("static",), mirrored=("tiny",))
-"""Two generated courses at d=0.5, two static episodes and two on tiny's mirror image: full flights, a few
-seconds each."""
+SMALL = dict(episodes=2, fixed_episodes=2, difficulties=(0.5,), courses=("static",), mirrored=("tiny",),
+             hall_difficulties=(0.5,))
+"""Two generated courses at d=0.5, two one-hall ones, two static episodes and two on tiny's mirror image: full
+flights, a few seconds each."""
+ROWS = ["procgen d=0.5", "procgen hall d=0.5", "static", "tiny, mirrored"]
 
 
 # --------------------------------------------------------------------------- seeds
@@ -33,7 +35,8 @@ seconds each."""
 def test_validation_seeds_are_disjoint_from_training_the_report_and_table_1():
     specs = V.validation_specs(False, episodes=V.MAX_VALIDATION_EPISODES, fixed_episodes=20)
     gen = [s for s in specs if s.procgen]
-    assert [s.difficulty for s in gen] == [0.5, 1.0]
+    assert [(s.difficulty, s.hall) for s in gen] == [(0.5, False), (1.0, False), (0.5, True)]
+    assert gen[-1].label == "procgen hall d=0.5"
     train = G.training_seed_range()
     report = [s for s in G.default_specs(V.MAX_VALIDATION_EPISODES) if s.procgen]
     for s in gen:
@@ -62,7 +65,8 @@ def test_a_goal_conditioned_policy_flies_unknown_with_5_m_waypoints():
     (dict(episodes=0), "episodes must be"), (dict(episodes=True), "episodes must be"),
     (dict(fixed_episodes=-1), "fixed_episodes must be"), (dict(difficulties=(1.5,)), "difficulty must be"),
     (dict(difficulties=(float("nan"),)), "difficulty must be"), (dict(courses=("",)), "fixed course must be"),
-    (dict(difficulties=(), fixed_episodes=0), "no rows"), (dict(courses=("static", "static")), "unique"),
+    (dict(difficulties=(), hall_difficulties=(), fixed_episodes=0), "no rows"),
+    (dict(courses=("static", "static")), "unique"), (dict(hall_difficulties=(2.0,)), "difficulty must be"),
 ])
 def test_bad_validation_arguments_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -129,8 +133,8 @@ def test_a_checkpoint_is_flown_from_its_onnx_export(validated):
     assert from_pt.flown_as == from_onnx.flown_as == "onnx"
     # The shipped .onnx was exported from the shipped .pt: the same graph, so the same flights.
     assert from_pt.steps == from_onnx.steps and from_pt.success == from_onnx.success
-    assert list(from_pt.success) == ["procgen d=0.5", "static", "tiny, mirrored"]
-    assert from_pt.episodes == {"procgen d=0.5": 2, "static": 2, "tiny, mirrored": 2}
+    assert list(from_pt.success) == ROWS
+    assert from_pt.episodes == {r: 2 for r in ROWS}
 
 
 def test_validation_flies_the_documented_seeds(validated):
@@ -140,13 +144,14 @@ def test_validation_flies_the_documented_seeds(validated):
     pol = load_policy(GENERAL_ONNX)
     fn = pol.policy_fn(deterministic=True)
     cfg = G.generalisation_env_config(pol, G.NOISE_OFF)
-    steps, ok = [], []
+    steps, ok, hall_steps, hall_ok = [], [], [], []
     for k in range(2):
-        env = make_eval_env(generate_course(2_000_000 + k, 0.5), cfg)
-        rec = fly_episode(env, fn, seed=10_000 + k)
-        env.close()
-        steps.append(rec.length)
-        ok.append(rec.success)
+        for gen, s, o in ((None, steps, ok), (ProcgenConfig(hall_prob=1.0), hall_steps, hall_ok)):
+            env = make_eval_env(generate_course(2_000_000 + k, 0.5, gen), cfg)
+            rec = fly_episode(env, fn, seed=10_000 + k)
+            env.close()
+            s.append(rec.length)
+            o.append(rec.success)
     env = make_eval_env("static", cfg)
     recs = [fly_episode(env, fn, seed=10_000 + k) for k in range(2)]
     env.close()
@@ -154,9 +159,10 @@ def test_validation_flies_the_documented_seeds(validated):
     mirrored = [fly_episode(env, fn, seed=10_000 + k) for k in range(2)]
     env.close()
     res = validated[1]
-    assert res.steps == {"procgen d=0.5": steps, "static": [r.length for r in recs],
-                         "tiny, mirrored": [r.length for r in mirrored]}
-    assert res.success == {"procgen d=0.5": sum(ok) / 2, "static": sum(r.success for r in recs) / 2,
+    assert res.steps == {"procgen d=0.5": steps, "procgen hall d=0.5": hall_steps,
+                         "static": [r.length for r in recs], "tiny, mirrored": [r.length for r in mirrored]}
+    assert res.success == {"procgen d=0.5": sum(ok) / 2, "procgen hall d=0.5": sum(hall_ok) / 2,
+                           "static": sum(r.success for r in recs) / 2,
                            "tiny, mirrored": sum(r.success for r in mirrored) / 2}
 
 
@@ -173,7 +179,8 @@ def test_onnx_cannot_be_flown_as_pt():
 def test_cli_prints_and_writes_the_same_json(tmp_path, capsys):
     out = tmp_path / "val.json"
     code = cli_main(["validate", str(GENERAL_ONNX), "--episodes", "1", "--fixed-episodes", "1", "--difficulties",
-                     "0.5", "--courses", "static", "--mirrored", "tiny", "--max-steps", "60", "--out", str(out),
+                     "0.5", "--courses", "static", "--mirrored", "tiny", "--hall-difficulties", "", "--max-steps", "60",
+                     "--out", str(out),
                      "--no-progress"])
     assert code == 0
     lines = capsys.readouterr().out.strip().splitlines()

@@ -1,7 +1,8 @@
 """``scannav validate CANDIDATE...``: choose a checkpoint on validation courses (see :mod:`scannav.eval.validation`).
 
 Flies each candidate (a ``.pt`` checkpoint, an ``.onnx`` policy, or a folder of ``ckpt_*.pt``) from the
-course start with deterministic actions, on generated courses from seed 2,000,000 and on the shipped
+course start with deterministic actions, on generated courses from seed 2,000,000 (chains, and the same
+seeds laid out as one hall like the paper's static course) and on the shipped
 courses (static, dynamic, unknown, corridor, slalom, tiny) and the mirror images of static, dynamic, slalom
 and tiny, with episode seeds from 10,000: never Table 1's seeds, never the report's test courses. A ``.pt`` is flown from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
 success (one per kind when goal-blind and goal-conditioned candidates are mixed: they fly different rows),
@@ -70,7 +71,7 @@ def cmd_validate(args) -> int:
     return 0
 
 
-ROW_OPTIONS = ("episodes", "fixed_episodes", "difficulties", "courses", "mirrored")
+ROW_OPTIONS = ("episodes", "fixed_episodes", "difficulties", "courses", "mirrored", "hall_difficulties")
 """Options passed to :func:`scannav.eval.validation.validate` only when given. The library is not imported
 here, so that building the parser stays cheap for every ``scannav`` command."""
 
@@ -83,6 +84,8 @@ def register(sub) -> None:
     p.add_argument("--episodes", type=int, help="generated courses per difficulty (default 40)")
     p.add_argument("--fixed-episodes", type=int, help="episodes per fixed course, 0 for none (default 20)")
     p.add_argument("--difficulties", type=_floats, help="comma-separated generator difficulties (default 0.5,1.0)")
+    p.add_argument("--hall-difficulties", type=_floats, help="comma-separated difficulties of generated courses "
+                   "laid out as one hall, as the paper's static course, '' for none (default 0.5)")
     p.add_argument("--courses", type=_names, help="comma-separated fixed courses, names or YAML paths "
                    "(default static,dynamic,unknown,corridor,slalom,tiny)")
     p.add_argument("--mirrored", type=_names, help="comma-separated fixed courses also flown as their mirror image "

@@ -95,6 +95,9 @@ class CourseSpec:
     episode_seed_base: int = 0
     """Reset seed of episode 0 (episode ``k`` is reset with ``episode_seed_base + k``). The report and
     Table 1 fly seeds from 0; validation (:mod:`scannav.eval.validation`) flies its own range."""
+    hall: bool = False
+    """Generated test courses laid out as one hall (``ProcgenConfig(hall_prob=1.0)``), as the paper's static
+    and dynamic courses: areas of the same elements down one hall. Needs ``difficulty``."""
     mirrored: bool = False
     """Fly the fixed course's mirror image (y -> -y, :func:`scannav.world.mirror.mirror_course`) instead:
     a course the policy has not learned by heart even when it trained on the course itself."""
@@ -128,6 +131,9 @@ class CourseSpec:
             raise ValueError(f"CourseSpec {self.label!r}: final_goal_only must be a bool, got {self.final_goal_only!r}")
         if not isinstance(self.mirrored, bool):
             raise ValueError(f"CourseSpec {self.label!r}: mirrored must be a bool, got {self.mirrored!r}")
+        if not isinstance(self.hall, bool) or (self.hall and self.difficulty is None):
+            raise ValueError(f"CourseSpec {self.label!r}: hall must be a bool and needs difficulty (generated "
+                             f"courses), got hall={self.hall!r}")
         if self.mirrored and self.course is None:
             raise ValueError(f"CourseSpec {self.label!r}: mirrored applies to a fixed course; generated courses "
                              "draw every side with equal odds already")
@@ -266,9 +272,9 @@ def has_goal_input(policy) -> bool:
 
 
 def _generate(spec: CourseSpec, seed: int):
-    from ..world.procgen import generate_course
+    from ..world.procgen import ProcgenConfig, generate_course
 
-    return generate_course(seed, spec.difficulty)
+    return generate_course(seed, spec.difficulty, ProcgenConfig(hall_prob=1.0) if spec.hall else None)
 
 
 def _check_waypoints(spec: CourseSpec, env) -> None:

@@ -9,6 +9,9 @@ course start with deterministic actions on:
   courses ``scannav watch`` flies on a procgen run), one episode each. They are at or above ``TEST_SEED_BASE`` (10**6), which no training stream reaches,
   and above the report's test courses, which start at ``TEST_SEED_BASE`` and are at most
   :data:`MAX_VALIDATION_EPISODES` long;
+- generated **one-hall** validation courses ("procgen hall d=0.5", the same generator seeds laid out as one
+  hall, ``ProcgenConfig.hall_prob``): courses built from the same elements as the paper's static course,
+  never seen;
 - the shipped fixed courses (static, dynamic, unknown, corridor, slalom and tiny by default), with episode
   reset seeds from
   :data:`VALIDATION_EPISODE_SEED_BASE` (10,000); the report and Table 1 use 0..99. A goal-conditioned
@@ -42,6 +45,10 @@ VALIDATION_EPISODE_SEED_BASE = 10_000
 starts at 10,000)."""
 DEFAULT_DIFFICULTIES = (0.5, 1.0)
 """Generator difficulties of the default validation rows (the report's two test-course rows)."""
+DEFAULT_HALL_DIFFICULTIES = (0.5,)
+"""Generator difficulties of the default one-hall rows ("procgen hall d=0.5"): generated courses laid out as
+one hall (``ProcgenConfig.hall_prob``), as the paper's static and dynamic courses, so courses built from the
+same elements as static but never seen."""
 DEFAULT_FIXED_COURSES = ("static", "dynamic", "unknown", "corridor", "slalom", "tiny")
 """Fixed courses of the default validation rows: the report's three, and the three other shipped courses,
 hand-built like a user's YAML course and flown by no generalist or navigator in training."""
@@ -58,24 +65,27 @@ def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int =
                      difficulties: Sequence[float] = DEFAULT_DIFFICULTIES,
                      courses: Sequence[str] = DEFAULT_FIXED_COURSES,
                      waypoint_spacing_m: float = ROW_WAYPOINT_SPACING_M,
-                     mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES) -> list[CourseSpec]:
+                     mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES,
+                     hall_difficulties: Sequence[float] = DEFAULT_HALL_DIFFICULTIES) -> list[CourseSpec]:
     """The validation rows for a policy with (``goal_input``) or without a goal input.
 
     ``episodes`` generated courses per difficulty, ``fixed_episodes`` episodes per fixed course (0 leaves
     the fixed courses out), of each of ``courses`` and then of the mirror image of each of ``mirrored``
     (rows labelled "<course>, mirrored"). On ``unknown`` a goal-conditioned policy gets waypoints every
-    ``waypoint_spacing_m`` of the route. ValueError names a bad argument."""
+    ``waypoint_spacing_m`` of the route. ``hall_difficulties`` add rows of ``episodes`` one-hall courses
+    ("procgen hall d=<d>"), on the same generator seeds. ValueError names a bad argument."""
     for name, n, lo in (("episodes", episodes, 1), ("fixed_episodes", fixed_episodes, 0)):
         if isinstance(n, bool) or not isinstance(n, int) or not lo <= n <= MAX_VALIDATION_EPISODES:
             raise ValueError(f"validation: {name} must be an integer in [{lo}, {MAX_VALIDATION_EPISODES}], got {n!r}")
-    if not difficulties and (fixed_episodes == 0 or not (courses or mirrored)):
+    if not difficulties and not hall_difficulties and (fixed_episodes == 0 or not (courses or mirrored)):
         raise ValueError("validation: no rows (no difficulties, and no fixed courses or fixed_episodes=0)")
     specs = []
-    for d in difficulties:
+    for d, hall in [(d, False) for d in difficulties] + [(d, True) for d in hall_difficulties]:
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or not 0 <= d <= 1:
             raise ValueError(f"validation: difficulty must be a number in [0, 1], got {d!r}")
-        specs.append(CourseSpec(f"procgen d={float(d):.1f}", difficulty=float(d), episodes=episodes,
-                                seed_base=VALIDATION_SEED_BASE, episode_seed_base=VALIDATION_EPISODE_SEED_BASE))
+        specs.append(CourseSpec(f"procgen {'hall ' if hall else ''}d={float(d):.1f}", difficulty=float(d),
+                                episodes=episodes, seed_base=VALIDATION_SEED_BASE,
+                                episode_seed_base=VALIDATION_EPISODE_SEED_BASE, hall=hall))
     if fixed_episodes:
         for c, mirror in [(c, False) for c in courses] + [(c, True) for c in mirrored]:
             if not isinstance(c, str) or not c.strip():
@@ -161,7 +171,8 @@ def _load(path: Path, flown_as: str, tmp: Path):
 
 def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes: int = 20,
              difficulties: Sequence[float] = DEFAULT_DIFFICULTIES, courses: Sequence[str] = DEFAULT_FIXED_COURSES,
-             mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES, flown_as: str = "onnx",
+             mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES,
+             hall_difficulties: Sequence[float] = DEFAULT_HALL_DIFFICULTIES, flown_as: str = "onnx",
              noise: NoiseConfig = NOISE_OFF, noise_name: str = "off",
              max_steps: int | None = None, progress=None, on_result=None) -> list[CandidateResult]:
     """Fly every candidate of ``paths`` (:func:`expand_candidates`) on its :func:`validation_specs`.
@@ -179,7 +190,7 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
             t0 = time.perf_counter()
             policy, how = _load(p, flown_as, Path(td))
             specs = validation_specs(has_goal_input(policy), episodes, fixed_episodes, difficulties, courses,
-                                     mirrored=mirrored)
+                                     mirrored=mirrored, hall_difficulties=hall_difficulties)
             loaded.append((p, policy, how, specs, time.perf_counter() - t0))
         for p, policy, how, specs, t_load in loaded:
             t0 = time.perf_counter()
