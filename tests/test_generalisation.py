@@ -98,7 +98,7 @@ def flown_nav():
 def test_test_course_seeds_are_disjoint_from_training():
     specs = G.default_specs(EPISODES)
     gen = [s for s in specs if s.procgen]
-    assert [s.difficulty for s in gen] == [0.5, 1.0]
+    assert [(s.difficulty, s.hall) for s in gen] == [(0.5, False), (1.0, False), (0.5, True)]
     train = G.training_seed_range()
     assert train.stop == TEST_SEED_BASE  # every stream ProcgenEnvConfig allows stays below the test seeds
     for s in gen:
@@ -131,8 +131,8 @@ def test_kinect_profile_is_the_issues():
 def test_rows_flown(flown):
     rows, seen = flown
     labels = [s.label for s in G.default_specs(EPISODES) if not s.needs_goal]
-    assert labels == ["unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic", "static, mirrored",
-                      "dynamic, mirrored"]
+    assert labels == ["unknown", "procgen d=0.5", "procgen d=1.0", "procgen hall d=0.5", "static", "dynamic",
+                      "static, mirrored", "dynamic, mirrored"]
     assert [(r.spec.label, r.noise) for r in rows] == [(lb, n) for lb in labels for n in ("off", "kinect")]
     for r in rows:
         assert r.result.episodes == EPISODES and r.controller == "general" == r.result.controller
@@ -142,14 +142,15 @@ def test_rows_flown(flown):
             assert e["seed"] == k and {"end_route_s_m", "end_route_frac", "end_area", "end_pos_world_m"} <= set(e)
             if r.spec.procgen:
                 assert e["course_seed"] == TEST_SEED_BASE + k
-                assert e["course_name"] == f"procgen_s{TEST_SEED_BASE + k}_d{r.spec.difficulty:g}"
+                hall = "_hall" if r.spec.hall else ""
+                assert e["course_name"] == f"procgen_s{TEST_SEED_BASE + k}_d{r.spec.difficulty:g}{hall}"
     # Every env flown started at the course start; the Kinect rows' envs had the issue's noise, the others none.
     assert all(cfg.start.mode == "D" and not cfg.goal_obs for _, cfg, _ in seen)
     kinect = [cfg.noise for _, cfg, _ in seen if cfg.noise.enabled]
     assert kinect and all(n == ISSUE_KINECT for n in kinect)
     flown_names = {name for name, _, _ in seen}
     assert {"unknown", "static", "dynamic"} <= flown_names
-    assert sum(name.startswith("procgen_s") for name, cfg, _ in seen if cfg.noise.enabled) == 2 * EPISODES
+    assert sum(name.startswith("procgen_s") for name, cfg, _ in seen if cfg.noise.enabled) == 3 * EPISODES
     assert all("waypoint_count" not in e for r in rows for e in r.result.per_episode)
     # The noise changed what the policy saw: the paths differ.
     off, kin = rows[0].records[0].path_world_m, rows[1].records[0].path_world_m
@@ -209,10 +210,10 @@ def test_section_without_general(flown, tmp_path):
     assert body[0][:2] == ["general", "not shipped yet (no general.onnx or general.pt in pol)"]
     assert body[1][:2] == ["navigator", "not shipped yet (no navigator.onnx or navigator.pt in pol)"]
     specialist = [ln for ln in body[2:]]
-    assert len(specialist) == 2 * 7 * 2  # 2 policies x 7 course sets x 2 noise profiles
+    assert len(specialist) == 2 * 8 * 2  # 2 policies x 8 course sets x 2 noise profiles
     assert {ln[2] for ln in specialist} == {"off", "kinect"}
-    assert [ln[1] for ln in specialist[:14:2]] == ["unknown", "procgen d=0.5", "procgen d=1.0", "static", "dynamic",
-                                                   "static, mirrored", "dynamic, mirrored"]
+    assert [ln[1] for ln in specialist[:16:2]] == ["unknown", "procgen d=0.5", "procgen d=1.0", "procgen hall d=0.5",
+                                                   "static", "dynamic", "static, mirrored", "dynamic, mirrored"]
     for ln in specialist:
         assert re.fullmatch(r"\*\*\d+%\*\*", ln[4]) and ln[5] == ln[6] == "-" and ln[11] == "0"
         assert all(re.fullmatch(r"\d+%", c) for c in ln[8:11])
@@ -234,17 +235,20 @@ def test_section_with_general(flown, tmp_path):
                                        tmp_path, SECTIONS[1]))
     body = _table_lines(md)[2:]
     general = [ln for ln in body if ln[0] == "general"]
-    assert len(general) == 14 and len(body) == 43  # + the navigator's "not shipped yet" line
-    # The mirrored rows have no target (issue 14 sets none for them).
-    assert [ln[5] for ln in general if ln[2] == "off"] == [">= 50%", ">= 80%", ">= 60%", ">= 90%", ">= 80%", "-", "-"]
-    assert [ln[5] for ln in general if ln[2] == "kinect"] == [">= 0.9 x off"] * 5 + ["-", "-"]
+    assert len(general) == 16 and len(body) == 49  # + the navigator's "not shipped yet" line
+    # The one-hall and mirrored rows have no target (issue 14 sets none for them).
+    assert [ln[5] for ln in general if ln[2] == "off"] == [">= 50%", ">= 80%", ">= 60%", "-", ">= 90%", ">= 80%",
+                                                           "-", "-"]
+    assert [ln[5] for ln in general if ln[2] == "kinect"] == [">= 0.9 x off"] * 3 + ["-"] + \
+        [">= 0.9 x off"] * 2 + ["-", "-"]
     assert re.search(r"\d+ of 10 general-policy targets met", md)
     assert "| Courses | general (off / Kinect) | static (off / Kinect) | dynamic (off / Kinect) |" in md
     assert "- general: flown from `general.onnx`; trained on general (unknown is zero-shot); goal-blind;" in md
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert links == ["generalisation_general_unknown_top.png",
                      f"generalisation_general_procgen_s{TEST_SEED_BASE}_d0_5_top.png",
-                     f"generalisation_general_procgen_s{TEST_SEED_BASE}_d1_top.png"]
+                     f"generalisation_general_procgen_s{TEST_SEED_BASE}_d1_top.png",
+                     f"generalisation_general_procgen_s{TEST_SEED_BASE}_d0_5_hall_top.png"]
     assert all((tmp_path / p).stat().st_size > 1000 for p in links)
 
 
@@ -264,10 +268,10 @@ def test_loading_lists_a_missing_general(tmp_path):
     static = loaded[2][0]
     assert static.path.name == "static.pt" and static.trained_on == "static" and static.zero_shot is True
     assert static.goal_input is False and loaded[1][0].goal_input is None
-    # The goal-blind static policy flies 7 of the 9 rows (not the two waypoint rows).
-    assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * 7 * EPISODES * 2
+    # The goal-blind static policy flies 8 of the 10 rows (not the two waypoint rows).
+    assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * 8 * EPISODES * 2
     assert RG.episodes_to_fly(loaded + [(RG.PolicyFlights("navigator", Path("n.pt")), _goal_policy())],
-                              G.default_specs(EPISODES)) == (7 + 8) * EPISODES * 2
+                              G.default_specs(EPISODES)) == (8 + 9) * EPISODES * 2
     # The .onnx is preferred where both are shipped (the held-out courses are flown with the .onnx).
     (tmp_path / "static.onnx").write_bytes(b"")
     assert RG.policy_file("static", tmp_path).name == "static.onnx" and RG.policy_file("general", tmp_path) is None
@@ -292,8 +296,10 @@ def test_training_courses_of_a_procgen_run():
 def test_waypoint_specs_are_validated():
     specs = {s.label: s for s in G.default_specs(EPISODES)}
     assert list(specs) == ["unknown", "unknown, 5 m waypoints", "unknown, final goal only", "procgen d=0.5",
-                           "procgen d=1.0", "static", "dynamic", "static, mirrored", "dynamic, mirrored"]
-    assert [s.mirrored for s in specs.values()] == [False] * 7 + [True] * 2
+                           "procgen d=1.0", "procgen hall d=0.5", "static", "dynamic", "static, mirrored",
+                           "dynamic, mirrored"]
+    assert [s.mirrored for s in specs.values()] == [False] * 8 + [True] * 2
+    assert [s.hall for s in specs.values()] == [False] * 5 + [True] + [False] * 4
     wp, final, plain = specs[G.UNKNOWN_WAYPOINTS], specs[G.UNKNOWN_FINAL_GOAL], specs["unknown"]
     assert wp.waypoint_spacing_m == 5.0 and wp.spacing_m() == 5.0 and wp.needs_goal and wp.course == "unknown"
     assert final.final_goal_only and final.spacing_m() == G.FINAL_GOAL_ONLY_SPACING_M and final.needs_goal
@@ -324,8 +330,9 @@ def test_goal_blind_policy_skips_the_waypoint_rows():
     blind = _policy()
     specs = G.default_specs(EPISODES)
     assert not G.has_goal_input(blind) and G.has_goal_input(_goal_policy())
-    assert [s.label for s in G.specs_for(blind, specs)] == ["unknown", "procgen d=0.5", "procgen d=1.0", "static",
-                                                           "dynamic", "static, mirrored", "dynamic, mirrored"]
+    assert [s.label for s in G.specs_for(blind, specs)] == ["unknown", "procgen d=0.5", "procgen d=1.0",
+                                                           "procgen hall d=0.5", "static", "dynamic",
+                                                           "static, mirrored", "dynamic, mirrored"]
     assert [s.label for s in G.specs_for(_goal_policy(), specs)] == [s.label for s in specs[1:]]
     goal_rows = [s for s in specs if s.needs_goal]
     with pytest.raises(ValueError, match="flies none of the specs"):
@@ -399,7 +406,8 @@ def test_section_with_navigator(flown, flown_nav, tmp_path):
     nav = [ln for ln in body if ln[0] == "navigator"]
     assert [(ln[1], ln[2]) for ln in nav] == [(s.label, n) for s in G.default_specs(EPISODES)[1:]
                                               for n in ("off", "kinect")]
-    assert [ln[5] for ln in nav if ln[2] == "off"] == [">= 90%", "-", ">= 95%", ">= 85%", ">= 95%", ">= 90%", "-", "-"]
+    assert [ln[5] for ln in nav if ln[2] == "off"] == [">= 90%", "-", ">= 95%", ">= 85%", "-", ">= 95%", ">= 90%",
+                                                       "-", "-"]
     assert all(ln[5] == ln[6] == "-" for ln in nav if ln[2] == "kinect")
     assert all(ln[6] in ("met", "not met") for ln in nav if ln[2] == "off" and ln[5] != "-")
     assert re.search(r"\d+ of 5 navigator targets met \(issue 17", md)
@@ -417,7 +425,8 @@ def test_section_with_navigator(flown, flown_nav, tmp_path):
     assert links == ["generalisation_navigator_unknown_5_m_waypoints_top.png",
                      "generalisation_navigator_unknown_final_goal_only_top.png",
                      f"generalisation_navigator_procgen_s{TEST_SEED_BASE}_d0_5_top.png",
-                     f"generalisation_navigator_procgen_s{TEST_SEED_BASE}_d1_top.png"]
+                     f"generalisation_navigator_procgen_s{TEST_SEED_BASE}_d1_top.png",
+                     f"generalisation_navigator_procgen_s{TEST_SEED_BASE}_d0_5_hall_top.png"]
     assert all((tmp_path / p).stat().st_size > 1000 for p in links)
     assert re.search(r"unknown, final goal only, episode seed \d: \w+ after \d+ steps, [\d.]+ m flown, "
                      r"[01] of 1 waypoints reached", md)

@@ -109,13 +109,13 @@ def test_cli_generate_hall_and_train_hall_prob(tmp_path, capsys):
 
 
 def test_a_hall_row_flies_one_hall_courses_and_needs_a_difficulty():
-    from scannav.eval.generalisation import CourseSpec, _generate
+    from scannav.eval.generalisation import CourseSpec, generated_course
 
     spec = CourseSpec("procgen hall d=0.5", difficulty=0.5, episodes=2, hall=True)
     seed = spec.course_seeds()[0]
-    np.testing.assert_array_equal(_generate(spec, seed).route_m, generate_course(seed, 0.5, HALL).route_m)
+    np.testing.assert_array_equal(generated_course(spec, seed).route_m, generate_course(seed, 0.5, HALL).route_m)
     plain = CourseSpec("procgen d=0.5", difficulty=0.5, episodes=2)
-    np.testing.assert_array_equal(_generate(plain, seed).route_m, generate_course(seed, 0.5).route_m)
+    np.testing.assert_array_equal(generated_course(plain, seed).route_m, generate_course(seed, 0.5).route_m)
     assert not np.array_equal(generate_course(seed, 0.5).route_m, generate_course(seed, 0.5, HALL).route_m)
     with pytest.raises(ValueError, match="hall must be a bool and needs difficulty"):
         CourseSpec("static hall", course="static", hall=True)

@@ -4,7 +4,8 @@ A row is a :class:`CourseSpec`: either a fixed course (a shipped name such as
 ``"unknown"`` or a YAML path), flown ``episodes`` times with episode ``k`` reset
 with seed ``episode_seed_base + k`` (``k`` by default, as Table 1), or a set of procedurally generated **test
 courses**, one episode on each: course ``k`` is
-``generate_course(seed_base + k, difficulty)`` with ``seed_base`` at or above
+``generate_course(seed_base + k, difficulty)`` (laid out as one hall where ``hall``:
+:func:`generated_course`) with ``seed_base`` at or above
 :data:`~scannav.env.procgen_env.TEST_SEED_BASE` (10**6), which the training
 streams never reach (stream ``s < 10`` uses generator seeds
 ``s * 100_000 + k < 10**6``), and its episode is reset with seed
@@ -189,14 +190,16 @@ def default_specs(episodes: int = 100) -> tuple[CourseSpec, ...]:
     Issue 14's: unknown (zero-shot; goal-blind policies), test courses at difficulty 0.5 and 1.0, static,
     dynamic. Issue 17's for goal-conditioned policies: unknown with waypoints every 5 m of its route, and unknown
     with the final goal only; they fly the test courses, static and dynamic with their own waypoint spacing.
-    Then static and dynamic mirrored (y -> -y): built from the same elements as the courses the specialists
-    learned, but with every turn the other way, so they tell a learned route from learned seeing."""
+    Test courses at difficulty 0.5 laid out as one hall (``ProcgenConfig.hall_prob``, the paper's layout), no
+    target. Then static and dynamic mirrored (y -> -y): built from the same elements as the courses the
+    specialists learned, but with every turn the other way, so they tell a learned route from learned seeing."""
     return (CourseSpec("unknown", course="unknown", episodes=episodes, goal_input=False),
             CourseSpec(UNKNOWN_WAYPOINTS, course="unknown", episodes=episodes,
                        waypoint_spacing_m=ROW_WAYPOINT_SPACING_M),
             CourseSpec(UNKNOWN_FINAL_GOAL, course="unknown", episodes=episodes, final_goal_only=True),
             CourseSpec("procgen d=0.5", difficulty=0.5, episodes=episodes),
             CourseSpec("procgen d=1.0", difficulty=1.0, episodes=episodes),
+            CourseSpec("procgen hall d=0.5", difficulty=0.5, episodes=episodes, hall=True),
             CourseSpec("static", course="static", episodes=episodes),
             CourseSpec("dynamic", course="dynamic", episodes=episodes),
             CourseSpec("static, mirrored", course="static", episodes=episodes, mirrored=True),
@@ -271,7 +274,8 @@ def has_goal_input(policy) -> bool:
     return bool(policy_env_config(policy).goal_obs)
 
 
-def _generate(spec: CourseSpec, seed: int):
+def generated_course(spec: CourseSpec, seed: int):
+    """The generated test course ``seed`` of row ``spec`` (its difficulty, and one hall where ``spec.hall``)."""
     from ..world.procgen import ProcgenConfig, generate_course
 
     return generate_course(seed, spec.difficulty, ProcgenConfig(hall_prob=1.0) if spec.hall else None)
@@ -306,7 +310,7 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
     records, sites, extra = [], [], []
     if spec.procgen:
         for k, seed in enumerate(spec.course_seeds()):
-            env = make_eval_env(_generate(spec, seed), cfg)
+            env = make_eval_env(generated_course(spec, seed), cfg)
             try:
                 if k == 0:
                     policy.check_compatible(env.observation_space)

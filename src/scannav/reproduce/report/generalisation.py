@@ -3,7 +3,8 @@
 Rows (:func:`scannav.eval.generalisation.default_specs`): the unknown course
 (zero-shot), 100 generated test courses at difficulty 0.5 and 100 at 1.0
 (generator seeds from ``TEST_SEED_BASE`` = 10**6 up, disjoint from every
-training stream), static and dynamic; each flown from the course start,
+training stream), 100 test courses at difficulty 0.5 laid out as one hall (the
+paper's layout; no target), static and dynamic; each flown from the course start,
 deterministically, with noise off and with the Kinect-like profile. The
 goal-conditioned navigator (issue 17) flies the test courses, static and
 dynamic too, and the unknown course in two rows of its own: waypoints every
@@ -283,7 +284,7 @@ def write_figures(pf: PolicyFlights, fig_dir: Path) -> list[tuple[str, Path]]:
     episode 0) and the first test course of each difficulty. Returns (caption, png) per figure."""
     from ...eval.trajectory_plots import plot_top_view
     from ...world.course_yaml import load_course
-    from ...world.procgen import generate_course
+    from ...eval.generalisation import generated_course
 
     out = []
     for r in pf.rows:
@@ -291,7 +292,7 @@ def write_figures(pf: PolicyFlights, fig_dir: Path) -> list[tuple[str, Path]]:
             continue
         if r.spec.procgen:
             k = 0
-            course = generate_course(r.result.per_episode[k]["course_seed"], r.spec.difficulty)
+            course = generated_course(r.spec, r.result.per_episode[k]["course_seed"])
         elif r.spec.course == "unknown":
             k = next((i for i, rec in enumerate(r.records) if rec.success), 0)
             course = load_course(r.spec.course)
