@@ -62,8 +62,9 @@ def register(sub) -> None:
     t.add_argument("--minibatches", type=int, default=4, help="minibatches per epoch (default: 4)")
     t.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate (default: 3e-4)")
     t.add_argument("--anneal-lr", action="store_true",
-                   help="anneal the learning rate linearly from --lr to 0 at --total-steps (as CleanRL): a fine-tune "
-                        "that ends on a settled policy; a resume must pass the run's --total-steps to keep the schedule")
+                   help="anneal the learning rate linearly from --lr to 0 at --total-steps (as CleanRL): a "
+                        "fine-tune that ends on a settled policy; a resume must pass the run's --total-steps to "
+                        "keep the schedule")
     t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
     t.add_argument("--gae-lambda", type=float, default=0.95, help="GAE λ (default: 0.95)")
     t.add_argument("--clip", type=float, default=0.2, help="clip ε of the surrogate (default: 0.2, paper)")
@@ -145,7 +146,8 @@ def build_train_config(args):
     from ..agent.config import PPOConfig, TrainConfig
 
     ppo = PPOConfig(rollout_mode=args.rollout, horizon_steps=args.horizon, update_epochs=args.epochs,
-                    num_minibatches=args.minibatches, learning_rate=args.lr, anneal_lr=args.anneal_lr, gamma=args.gamma,
+                    num_minibatches=args.minibatches, learning_rate=args.lr, anneal_lr=args.anneal_lr,
+                    gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
     return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, bf16=args.bf16,

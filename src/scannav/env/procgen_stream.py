@@ -17,7 +17,7 @@ import numpy as np
 from ..world.course import Course
 from ..world.course_yaml import load_course
 from ..world.mirror import load_mirrored
-from ..world.procgen import ProcgenConfig, generate_course
+from ..world.procgen import ProcgenConfig, check_hall_prob, generate_course
 from .noise import NoiseConfig
 
 TEST_SEED_BASE = 1_000_000
@@ -102,10 +102,8 @@ class ProcgenEnvConfig:
             bad("mix_mirror_prob", "needs mix_courses and mix_prob > 0")
         if not isinstance(self.mix_courses, tuple):
             bad("mix_courses", "must be a tuple of course names or paths")
-        h = getattr(self.generator, "hall_prob", None)
-        if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and 0 <= h <= 1):
-            # Checked here, not first at the first course: a run folder is never made for a stream that cannot draw.
-            raise ValueError(f"ProcgenEnvConfig.generator.hall_prob must be a number in [0, 1], got {h!r}")
+        # Checked here, not first at the first course: a run folder is never made for a stream that cannot draw.
+        check_hall_prob(self.generator.hall_prob, "ProcgenEnvConfig.generator.hall_prob")
 
 
 def random_noise(rng: np.random.Generator, prob: float) -> NoiseConfig:

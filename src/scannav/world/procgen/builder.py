@@ -104,7 +104,8 @@ class _Builder:
         self.room = top_room_m
         """Height from a floor to the course top, metres."""
         self.hall_half_m: float | None = None
-        """A one-hall course's shared half width, metres (``ProcgenConfig.hall_prob``); None: each module draws its own."""
+        """A one-hall course's shared half width, metres (``ProcgenConfig.hall_prob``); None: each module draws
+        its own."""
         self.wall_color = _color(rng, P.COLOR_WALL)
         self.floor_color = _color(rng, P.COLOR_FLOOR, 30)
         self.n = 0
