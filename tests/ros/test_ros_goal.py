@@ -158,7 +158,10 @@ def test_navigator_holds_flies_to_goal_and_path_and_reports_goal_reached(sim, re
         got = diags.wait_for(lambda t, m: t > t_path and diag(m)["mode"] == "fly"
                              and diag(m)["goal/waypoint_index"] == "1", 20.0)
         assert got and diag(got[1])["goal/source"] == "path" and diag(got[1])["goal/waypoints"] == "2"
-        got = diags.wait_for(lambda t, m: t > t_path and diag(m)["_message"] == "goal reached", 20.0)
+        # After the first diagnostics that fly the path: one already in flight when the path was sent
+        # can still say "goal reached" for the old goal (seen in CI), and diagnostics arrive in order.
+        t_flying = got[0]
+        got = diags.wait_for(lambda t, m: t > t_flying and diag(m)["_message"] == "goal reached", 20.0)
         assert got and diag(got[1])["goal/waypoint_index"] == "1"
         # 5. An empty path clears the target: "goal cleared", holding.
         t_clear = time.monotonic()
