@@ -104,6 +104,11 @@ class PPOConfig:
     """Normalise advantages to zero mean, unit std within each minibatch."""
     normalize_reward: bool = False
     """Scale rewards by the running std of the discounted return (statistics are checkpointed)."""
+    imitation_coef: float = 0.0
+    """c_im, weight of the privileged teacher's imitation term c_im · ||μ(s) - a_teacher(s)||^2 (beyond the
+    paper; :mod:`scannav.agent.teacher`); 0 (default) is the paper's PPO loss exactly."""
+    imitation_decay_steps: int = 0
+    """Env steps over which c_im falls linearly to 0 (counted from the run's step 0); 0 keeps it constant."""
 
     def __post_init__(self) -> None:
         if self.rollout_mode not in ROLLOUT_MODES:
@@ -120,8 +125,8 @@ class PPOConfig:
         if not self.kl_beta_min <= self.kl_beta_init <= self.kl_beta_max:
             raise ValueError("PPOConfig: need kl_beta_min <= kl_beta_init <= kl_beta_max, got "
                              f"{self.kl_beta_min}, {self.kl_beta_init}, {self.kl_beta_max}")
-        for name in ("vf_coef", "ent_coef"):
-            if getattr(self, name) < 0:
+        for name in ("vf_coef", "ent_coef", "imitation_coef", "imitation_decay_steps"):
+            if not getattr(self, name) >= 0:
                 raise ValueError(f"PPOConfig.{name} must be >= 0, got {getattr(self, name)}")
 
 

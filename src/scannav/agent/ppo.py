@@ -10,6 +10,11 @@ The loss minimised on each minibatch is::
 * β is fixed during an update and adapted once afterwards from the mean KL of
   the final policy over the whole rollout: doubled if KL > 1.5·d_targ, halved
   if KL < d_targ/1.5, else unchanged (Schulman et al. 2017, §4).
+
+Beyond the paper, a batch may carry a privileged teacher's action for each state
+(:mod:`scannav.agent.teacher`); with a coefficient c_im > 0 the loss gains
+``c_im · imitation_loss`` (:func:`imitation_loss`). With c_im = 0 (the default)
+the loss is the paper's, bit for bit.
 """
 
 from __future__ import annotations
@@ -64,6 +69,8 @@ class PPOBatch:
     """Value targets, (B,)."""
     values: torch.Tensor
     """V_old(s), (B,) (for explained variance)."""
+    teacher_actions: torch.Tensor | None = None
+    """The privileged teacher's action at each state, (B, A) in [-1, 1] (None: no teacher)."""
 
     @property
     def size(self) -> int:
@@ -91,6 +98,23 @@ class UpdateStats:
     """1 - Var(R - V_old)/Var(R)."""
     learning_rate: float
     """Learning rate used."""
+    imitation_loss: float = float("nan")
+    """Mean :func:`imitation_loss` over the minibatches, whatever c_im (NaN without teacher labels)."""
+    imitation_coef: float = 0.0
+    """c_im the update used."""
+
+
+def imitation_loss(mean: torch.Tensor, teacher: torch.Tensor, low: float = -1.0, high: float = 1.0) -> torch.Tensor:
+    """Mean over the batch of ||μ - a_teacher||^2 (summed over action dims), where μ counts as clipped.
+
+    The env clips actions to [low, high], so a mean beyond a bound on the side of a teacher action at
+    that bound (full gas: teacher 1, μ 1.3) flies exactly the teacher's action and costs nothing; any
+    other mean is pulled toward the teacher's action.
+    """
+    diff = mean - teacher
+    saturated = ((teacher >= high) & (mean >= high)) | ((teacher <= low) & (mean <= low))
+    diff = torch.where(saturated, torch.zeros_like(diff), diff)
+    return (diff * diff).sum(-1).mean()
 
 
 def _index_obs(obs: dict[str, torch.Tensor] | Normalised, idx: torch.Tensor):
@@ -126,8 +150,9 @@ def _normalised_once(model: ActorCritic, batch: PPOBatch) -> PPOBatch:
 
 
 def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: float,
-             cfg: PPOConfig) -> tuple[torch.Tensor, dict[str, float]]:
-    """The minibatch loss -L_CLIP + β·KL + c1·L_VF - c2·S on ``batch[idx]``, and its parts as floats."""
+             cfg: PPOConfig, imitation_coef: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
+    """The minibatch loss -L_CLIP + β·KL + c1·L_VF - c2·S (+ c_im·L_IM with teacher labels and
+    ``imitation_coef`` > 0) on ``batch[idx]``, and its parts as floats."""
     obs = _index_obs(batch.obs, idx)
     mean = model.policy(obs)
     log_std = model.policy.log_std.expand_as(mean)
@@ -141,19 +166,27 @@ def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: fl
     value_loss = ((model.value(obs) - batch.returns[idx]) ** 2).mean()
     entropy = gaussian_entropy(model.policy.log_std)
     loss = -l_clip + kl_beta * kl + cfg.vf_coef * value_loss - cfg.ent_coef * entropy
+    im = float("nan")
+    if batch.teacher_actions is not None:  # logged even at c_im = 0 (a decayed schedule): how far from the teacher
+        l_im = imitation_loss(mean, batch.teacher_actions[idx].to(mean.dtype),
+                              float(model.action_low.min()), float(model.action_high.max()))
+        if imitation_coef > 0:
+            loss = loss + imitation_coef * l_im
+        im = float(l_im.detach())
     with torch.no_grad():
         parts = {"pl": float(-l_clip), "vl": float(value_loss), "ent": float(entropy), "kl": float(kl),
-                 "cf": float(((ratio - 1.0).abs() > cfg.clip_eps).float().mean())}
+                 "cf": float(((ratio - 1.0).abs() > cfg.clip_eps).float().mean()), "im": im}
     return loss, parts
 
 
 def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOBatch, kl_beta: float,
-               cfg: PPOConfig, rng: np.random.Generator, grad_scaler: torch.amp.GradScaler | None = None
-               ) -> UpdateStats:
+               cfg: PPOConfig, rng: np.random.Generator, grad_scaler: torch.amp.GradScaler | None = None,
+               imitation_coef: float = 0.0) -> UpdateStats:
     """Run ``cfg.update_epochs`` epochs of minibatch Adam steps; returns the stats, with the adapted β.
 
     Minibatches are shuffled with ``rng`` (the only randomness). ``grad_scaler``: loss scaling for
     float16 autocast on CUDA (the caller opens the autocast context); None for float32/bfloat16.
+    ``imitation_coef``: c_im of this update (the trainer's schedule of ``cfg.imitation_coef``).
     """
     n = batch.size
     if n == 0:
@@ -162,12 +195,12 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
     batch = _normalised_once(model, batch)
     policy_params = list(model.policy.parameters())
     value_params = list(model.value.parameters())
-    sums = {"pl": 0.0, "vl": 0.0, "ent": 0.0, "kl": 0.0, "cf": 0.0}
+    sums = {"pl": 0.0, "vl": 0.0, "ent": 0.0, "kl": 0.0, "cf": 0.0, "im": 0.0}
     count = 0
     for _ in range(cfg.update_epochs):
         perm = torch.from_numpy(rng.permutation(n))
         for mb in torch.tensor_split(perm, n_mb):
-            loss, parts = ppo_loss(model, batch, mb, kl_beta, cfg)
+            loss, parts = ppo_loss(model, batch, mb, kl_beta, cfg, imitation_coef)
             optimizer.zero_grad(set_to_none=True)
             if grad_scaler is None:
                 loss.backward()
@@ -194,6 +227,7 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
         policy_loss=sums["pl"] / count, value_loss=sums["vl"] / count, entropy=sums["ent"] / count,
         kl=kl_mean, kl_beta=new_beta, clip_frac=sums["cf"] / count, explained_variance=ev,
         learning_rate=float(optimizer.param_groups[0]["lr"]),
+        imitation_loss=sums["im"] / count, imitation_coef=float(imitation_coef),
     )
 
 

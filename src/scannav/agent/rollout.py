@@ -102,6 +102,8 @@ class Rollout:
     raw_rewards: np.ndarray | None = None
     """(T, N) float64, the env's rewards before any scaling (``rewards`` is what GAE uses); the Ray
     backend's learner applies the run's one reward scaler to these."""
+    teacher_actions: torch.Tensor | None = None
+    """(T, N, A) the privileged teacher's action at each observation (None: no teacher)."""
 
     def to_batch(self, gamma: float, lam: float) -> PPOBatch:
         """GAE over the rollout, then flatten the valid steps into a :class:`PPOBatch`."""
@@ -117,6 +119,7 @@ class Rollout:
             logprobs=flat(self.logprobs), means=flat(self.means), log_std=self.log_std,
             advantages=flat(torch.from_numpy(adv)), returns=flat(torch.from_numpy(ret)),
             values=flat(torch.from_numpy(self.values.astype(np.float32))),
+            teacher_actions=None if self.teacher_actions is None else flat(self.teacher_actions),
         )
 
 
@@ -163,9 +166,13 @@ class _EpisodeAcc:
 class RolloutCollector:
     """Steps a vector env with a policy and keeps the state that spans rollouts (current obs, episode sums)."""
 
-    def __init__(self, envs: VectorEnv, reward_terms: Sequence[str], gamma: float, normalize_reward: bool) -> None:
+    def __init__(self, envs: VectorEnv, reward_terms: Sequence[str], gamma: float, normalize_reward: bool,
+                 teacher: Callable[[], np.ndarray] | None = None) -> None:
+        """``teacher``: called before each step, gives the (N, A) labels of the current observations
+        (:class:`~scannav.agent.teacher.RouteTeacher`); they are recorded, never executed."""
         check_vector_env(envs)
         self.envs = envs
+        self.teacher = teacher
         self.num_envs = int(envs.num_envs)
         self.reward_terms = tuple(reward_terms)
         self.scaler = RewardScaler(self.num_envs, gamma) if normalize_reward else None
@@ -200,7 +207,7 @@ class RolloutCollector:
         keys, n = model.obs_keys, self.num_envs
         adim = model.action_dim
         bufs: dict[str, list] = {k: [] for k in ("obs", "act", "logp", "mean", "val", "rew", "nval", "term",
-                                                 "trunc", "valid", "raw")}
+                                                 "trunc", "valid", "raw", "teach")}
         episodes: list[EpisodeRecord] = []
         finished = np.zeros(n, dtype=bool)
         t = 0
@@ -216,6 +223,8 @@ class RolloutCollector:
             noise = torch.from_numpy(rng.standard_normal((n, adim)).astype(np.float32))
             action, logp, mean, value = model.act(obs_t, noise)
             env_action = model.clip_action(action).numpy()
+            if self.teacher is not None:  # labels of this observation: read before the step moves the drones
+                bufs["teach"].append(torch.from_numpy(np.asarray(self.teacher(), dtype=np.float32)))
             next_obs, reward, term, trunc, info = self.envs.step(env_action)
             reward = np.asarray(reward, dtype=np.float64)
             term, trunc = np.asarray(term, dtype=bool), np.asarray(trunc, dtype=bool)
@@ -250,6 +259,7 @@ class RolloutCollector:
             log_std=model.policy.log_std.detach().clone(), values=values, rewards=np.stack(bufs["rew"]),
             next_values=next_values, terminated=np.stack(bufs["term"]), truncated=trunc_all,
             valid=np.stack(bufs["valid"]), raw_rewards=np.stack(bufs["raw"]),
+            teacher_actions=torch.stack(bufs["teach"]) if bufs["teach"] else None,
         )
         return rollout, episodes
 

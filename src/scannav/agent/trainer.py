@@ -74,6 +74,10 @@ class Trainer:
         """
         if not isinstance(config, TrainConfig):
             raise ValueError(f"config must be a TrainConfig, got {type(config).__name__}")
+        if config.ppo.imitation_coef > 0 and collector is not None:
+            raise ValueError("PPOConfig.imitation_coef > 0 needs the local rollout collector: the privileged "
+                             "teacher reads the vector env's poses in this process (the Ray backend's workers "
+                             "do not label their rollouts)")
         self.config = config
         self.run_config = dict(run_config or {})
         self.envs = envs
@@ -104,8 +108,13 @@ class Trainer:
         self.kl_beta = float(config.ppo.kl_beta_init)
         self.update = 0
         self.episodes = 0
+        teacher = None
+        if config.ppo.imitation_coef > 0:
+            from .teacher import RouteTeacher
+
+            teacher = RouteTeacher(envs)  # a clear error for an env it cannot read
         self.collector = collector if collector is not None else RolloutCollector(
-            envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward)
+            envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward, teacher=teacher)
         self._needs_reset_seed: int | None = int(self.rng.integers(2**31 - 1))
         self.run_dir = None if run_dir is None else Path(run_dir)
         self._writer = None
@@ -265,6 +274,13 @@ class Trainer:
             return p.learning_rate
         return p.learning_rate * max(0.0, 1.0 - self.global_step / self.config.total_env_steps)
 
+    def _imitation_coef(self) -> float:
+        """c_im now: ``PPOConfig.imitation_coef``, falling linearly to 0 over ``imitation_decay_steps``."""
+        p = self.config.ppo
+        if p.imitation_decay_steps <= 0:
+            return p.imitation_coef
+        return p.imitation_coef * max(0.0, 1.0 - self.global_step / p.imitation_decay_steps)
+
     def _one_update(self, callback: Callable[[dict[str, float]], None] | None) -> UpdateStats:
         p = self.config.ppo
         t0 = time.perf_counter()
@@ -279,14 +295,15 @@ class Trainer:
         for g in self.optimizer.param_groups:
             g["lr"] = lr
         batch = rollout.to_batch(p.gamma, p.gae_lambda)
+        c_im = self._imitation_coef()
         if self.learner is self.model:
-            stats = ppo_update(self.model, self.optimizer, batch, self.kl_beta, p, self.rng)
+            stats = ppo_update(self.model, self.optimizer, batch, self.kl_beta, p, self.rng, imitation_coef=c_im)
         else:
             amp = (torch.autocast(self.device.type, dtype=self._amp_dtype) if self._amp_dtype is not None
                    else contextlib.nullcontext())
             with amp:
                 stats = ppo_update(self.learner, self.optimizer, batch_to(batch, self.device), self.kl_beta, p,
-                                   self.rng, grad_scaler=self._grad_scaler)
+                                   self.rng, grad_scaler=self._grad_scaler, imitation_coef=c_im)
             with torch.no_grad():  # the CPU model acts in the next rollout and is what checkpoints hold
                 for dst, src in zip(self.model.state_dict().values(), self.learner.state_dict().values()):
                     dst.copy_(src)
@@ -309,6 +326,9 @@ class Trainer:
              "charts/action_std_mean": float(self.model.policy.log_std.detach().exp().mean()),
              "charts/bf16": float(self.bf16),
              "charts/update": float(self.update), "charts/global_step": float(self.global_step)}
+        if self.config.ppo.imitation_coef > 0:
+            m["losses/imitation"] = s.imitation_loss
+            m["charts/imitation_coef"] = s.imitation_coef
         extra = getattr(self.collector, "metrics", None)  # e.g. the Ray backend's per-worker rates
         if extra is not None:
             m.update(extra())
@@ -379,6 +399,8 @@ def batch_to(batch, device: torch.device):
     import dataclasses
 
     def mv(v):
+        if v is None:  # no teacher labels
+            return None
         return {k: t.to(device) for k, t in v.items()} if isinstance(v, dict) else v.to(device)
 
     return dataclasses.replace(batch, **{f.name: mv(getattr(batch, f.name)) for f in dataclasses.fields(batch)})

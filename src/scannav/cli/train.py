@@ -65,6 +65,12 @@ def register(sub) -> None:
                    help="anneal the learning rate linearly from --lr to 0 at --total-steps (as CleanRL): a "
                         "fine-tune that ends on a settled policy; a resume must pass the run's --total-steps to "
                         "keep the schedule")
+    t.add_argument("--imitate", type=float, default=0.0, metavar="C",
+                   help="add C x ||mean action - privileged route follower's action||^2 to the PPO loss, the "
+                        "follower queried at every state the policy visits (DAgger-style labels, never executed; "
+                        "the policy still sees RGB-D only); default 0: the paper's PPO")
+    t.add_argument("--imitate-decay-steps", type=int, default=0, metavar="N",
+                   help="let the --imitate weight fall linearly to 0 over N env steps (default 0: constant)")
     t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
     t.add_argument("--gae-lambda", type=float, default=0.95, help="GAE λ (default: 0.95)")
     t.add_argument("--clip", type=float, default=0.2, help="clip ε of the surrogate (default: 0.2, paper)")
@@ -147,6 +153,7 @@ def build_train_config(args):
 
     ppo = PPOConfig(rollout_mode=args.rollout, horizon_steps=args.horizon, update_epochs=args.epochs,
                     num_minibatches=args.minibatches, learning_rate=args.lr, anneal_lr=args.anneal_lr,
+                    imitation_coef=args.imitate, imitation_decay_steps=args.imitate_decay_steps,
                     gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
@@ -261,10 +268,17 @@ def cmd_train(args) -> int:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         if args.anneal_lr:
             raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
+        if args.imitate or args.imitate_decay_steps:
+            raise ValueError("--imitate and --imitate-decay-steps belong to a fresh run; --resume keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
         check_new_run(run_dir)
+        if args.imitate and args.backend == "ray":
+            raise ValueError("--imitate needs --backend local: the teacher reads the vector env's poses in the "
+                             "learner's process, and Ray's rollout workers do not label their rollouts")
+        if args.imitate_decay_steps and not args.imitate:
+            raise ValueError("--imitate-decay-steps needs --imitate C with C > 0")
         if getattr(args, "mix_mirror_prob", None) is not None and args.course != "procgen":
             raise ValueError("--mix-mirror-prob needs --course procgen (it mirrors the --mix courses)")
         if getattr(args, "hall_prob", None) is not None and args.course != "procgen":

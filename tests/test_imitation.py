@@ -1,0 +1,216 @@
+"""The privileged teacher's imitation term (`scannav.agent.teacher`, `PPOConfig.imitation_coef`,
+`scannav train --imitate`): the hand-computed loss, the paper's loss unchanged at c_im = 0, labels that
+are the route follower's actions at the poses the env reported, on one course and on generated courses
+whose sub-envs change course, a pull toward the teacher that PPO alone does not give, the decay
+schedule, and the CLI with its refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from scannav import runs
+from scannav.agent.config import NetworkConfig, PPOConfig, TrainConfig
+from scannav.agent.networks import ActorCritic
+from scannav.agent.ppo import PPOBatch, imitation_loss, ppo_loss, ppo_update
+from scannav.agent.rollout import RolloutCollector
+from scannav.agent.teacher import RouteTeacher
+from scannav.agent.trainer import Trainer
+from scannav.cli import main
+from scannav.config import WorldConfig
+from scannav.env.config import EnvConfig
+from scannav.env.procgen_env import ProcgenEnvConfig, ProcgenVectorEnv
+from scannav.env.vector_env import ScanNavVectorEnv
+from scannav.eval.scripted import MoverAwareFollower, RouteFollower
+
+SMALL = NetworkConfig(conv1_channels=8, conv2_channels=8, hidden_units=32)
+FLIGHT = WorldConfig().flight
+
+
+def test_imitation_loss_by_hand():
+    """Row 1: gas 0.5 vs 0 (0.25), rotation 1.3 vs a teacher at the bound 1 (clipped to the same action: 0),
+    elevation -0.2 vs -1 (0.64) -> 0.89. Row 2: gas -1.5 vs -1 (0), rotation 0.9 vs 1 (0.01), elevation
+    2 vs 0 (4) -> 4.01. Mean 2.45."""
+    mean = torch.tensor([[0.5, 1.3, -0.2], [-1.5, 0.9, 2.0]])
+    teacher = torch.tensor([[0.0, 1.0, -1.0], [-1.0, 1.0, 0.0]])
+    assert float(imitation_loss(mean, teacher)) == pytest.approx(2.45)
+    # A mean beyond the bound on the other side of the teacher is pulled all the way.
+    assert float(imitation_loss(torch.tensor([[1.5, 0.0, 0.0]]), torch.tensor([[-1.0, 0.0, 0.0]]))) == pytest.approx(6.25)
+
+
+def _batch(n=16, seed=0):
+    from gymnasium import spaces
+
+    obs_space = spaces.Dict({"depth": spaces.Box(0.0, 10.0, (64, 64, 1), np.float32)})
+    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    torch.manual_seed(seed)
+    model = ActorCritic(obs_space, act_space, SMALL)
+    g = torch.Generator().manual_seed(seed)
+    batch = PPOBatch(obs={"depth": torch.rand(n, 64, 64, 1, generator=g) * 10}, actions=torch.randn(n, 3, generator=g),
+                     logprobs=torch.randn(n, generator=g) - 3, means=torch.randn(n, 3, generator=g) * 0.1,
+                     log_std=torch.full((3,), -0.5), advantages=torch.randn(n, generator=g),
+                     returns=torch.randn(n, generator=g), values=torch.randn(n, generator=g),
+                     teacher_actions=torch.rand(n, 3, generator=g) * 2 - 1)
+    return model, batch
+
+
+def test_zero_coefficient_is_the_papers_loss_and_a_positive_one_adds_the_term():
+    model, batch = _batch()
+    idx = torch.arange(batch.size)
+    cfg = PPOConfig()
+    paper, parts = ppo_loss(model, dataclasses.replace(batch, teacher_actions=None), idx, 1.0, cfg)
+    zero, _ = ppo_loss(model, batch, idx, 1.0, cfg, imitation_coef=0.0)
+    assert torch.equal(paper, zero) and np.isnan(parts["im"])
+    with torch.no_grad():
+        want = imitation_loss(model.policy(batch.obs), batch.teacher_actions)
+    _, parts = ppo_loss(model, batch, idx, 1.0, cfg, imitation_coef=0.0)  # logged, not added
+    assert parts["im"] == pytest.approx(float(want), rel=1e-5)
+    with_im, parts = ppo_loss(model, batch, idx, 1.0, cfg, imitation_coef=0.7)
+    assert parts["im"] == pytest.approx(float(want), rel=1e-5)
+    assert float(with_im) == pytest.approx(float(paper) + 0.7 * float(want), rel=1e-5)
+
+
+def _labels_match_followers(collector, envs, info, followers_of, steps, rng):
+    """Step with random actions; before each step the teacher's labels must equal fresh followers' actions at
+    the poses the env last reported (``info``)."""
+    checked = 0
+    for _ in range(steps):
+        got = collector.teacher()
+        for i in range(envs.num_envs):
+            want = followers_of(i).act_pose(np.asarray(info["pos_world_m"][i]), float(info["yaw_rad"][i]))
+            np.testing.assert_allclose(got[i], want, atol=1e-6, err_msg=f"sub-env {i}")
+            checked += 1
+        _, _, _, _, info = envs.step(rng.uniform(-1, 1, (envs.num_envs, 3)).astype(np.float32))
+    return checked
+
+
+@pytest.mark.parametrize("course", ["static", "dynamic"])
+def test_labels_are_the_route_followers_actions_at_the_reported_poses(course):
+    envs = ScanNavVectorEnv(course, num_envs=3, config=EnvConfig(obs_mode="depth"))
+    collector = RolloutCollector(envs, ("collision",), 0.99, False, teacher=RouteTeacher(envs))
+    _, info = envs.reset(seed=5)
+    if course == "static":
+        def followers_of(i):
+            return RouteFollower(envs.course.route_m, FLIGHT)
+    else:  # moving walls and nets: the follower that holds for them, reading drone i's mover state
+        fs = [MoverAwareFollower(envs.course, envs.task.world, FLIGHT, index=i) for i in range(3)]
+        def followers_of(i):
+            return fs[i]
+    assert _labels_match_followers(collector, envs, info, followers_of, 40, np.random.default_rng(0)) == 120
+
+
+def test_labels_follow_each_sub_env_onto_its_next_generated_course():
+    """Random actions end episodes fast; a pool of 2 refreshed every episode moves sub-envs onto new courses,
+    and each label is still the follower of the course that sub-env flies now."""
+    envs = ProcgenVectorEnv(3, config=EnvConfig(obs_mode="depth"),
+                            procgen=ProcgenEnvConfig(seed=3, pool_size=2, refresh_every_episodes=1))
+    collector = RolloutCollector(envs, ("collision",), 0.99, False, teacher=RouteTeacher(envs))
+    _, info = envs.reset(seed=1)
+    seen = {c.name for c in envs.task.courses}
+
+    def followers_of(i):
+        seen.add(envs.task.courses[i].name)
+        return MoverAwareFollower(envs.task.courses[i], envs.task.tasks[i].world, FLIGHT)
+
+    _labels_match_followers(collector, envs, info, followers_of, 120, np.random.default_rng(1))
+    assert len(seen) >= 5, seen  # the check ran across course changes
+
+
+def test_rollout_records_one_label_per_observation():
+    envs = ScanNavVectorEnv("static", num_envs=2, config=EnvConfig(obs_mode="depth"))
+    cfg = TrainConfig(seed=0, total_env_steps=10**6, torch_threads=1, network=SMALL,
+                      ppo=PPOConfig(horizon_steps=8, imitation_coef=1.0))
+    tr = Trainer(envs, cfg, None)
+    tr.collector.reset(3)
+    _, info = envs.reset(seed=3)  # the collector's reset, redone to read the start poses
+    rollout, _ = tr.collector.collect(tr.model, tr.rng, 8)
+    assert rollout.teacher_actions.shape == (8, 2, 3)
+    rf = RouteFollower(envs.course.route_m, FLIGHT)
+    for i in range(2):
+        np.testing.assert_allclose(rollout.teacher_actions[0, i].numpy(),
+                                   rf.act_pose(info["pos_world_m"][i], float(info["yaw_rad"][i])), atol=1e-6)
+    batch = rollout.to_batch(0.99, 0.95)
+    assert batch.teacher_actions.shape == (16, 3)
+    assert torch.equal(batch.teacher_actions[:2], rollout.teacher_actions[0])
+
+
+def _imitation_after(coef: float, updates: int) -> tuple[float, float]:
+    """Imitation loss on one labelled rollout (static course, 4 envs x 32 steps of the initial policy) before
+    and after ``updates`` PPO updates on that same rollout with c_im = ``coef``."""
+    envs = ScanNavVectorEnv("static", num_envs=4, config=EnvConfig(obs_mode="depth"))
+    cfg = TrainConfig(seed=1, total_env_steps=10**6, torch_threads=1, network=SMALL,
+                      ppo=PPOConfig(horizon_steps=32, imitation_coef=1.0, learning_rate=1e-3))
+    tr = Trainer(envs, cfg, None)
+    tr.collector.reset(11)
+    rollout, _ = tr.collector.collect(tr.model, tr.rng, 32)
+    batch = rollout.to_batch(0.99, 0.95)
+
+    def loss() -> float:
+        with torch.no_grad():
+            return float(imitation_loss(tr.model.policy(batch.obs), batch.teacher_actions))
+
+    before, rng = loss(), np.random.default_rng(0)
+    for _ in range(updates):
+        ppo_update(tr.model, tr.optimizer, batch, 1.0, cfg.ppo, rng, imitation_coef=coef)
+    return before, loss()
+
+
+def test_the_term_pulls_the_policy_toward_the_teacher():
+    """30 updates (480 Adam steps) on one labelled rollout: with c_im = 1 the imitation loss falls under 60% of
+    its start and under 60% of what PPO alone leaves (c_im = 0, same seed and data). Measured (AMD EPYC, AVX2):
+    1.87 -> 0.73 with the term, 1.84 without (0.39 and 0.98 of the start)."""
+    (b1, with_im), (b0, without) = _imitation_after(1.0, 30), _imitation_after(0.0, 30)
+    assert b1 == b0
+    assert with_im < 0.6 * b1 and with_im < 0.6 * without, (b1, with_im, without)
+
+
+def test_decay_schedule_by_hand(tmp_path):
+    """c_im (1 - n / N) with n the steps collected before the update: 2 envs x 16 steps, N = 96."""
+    from fake_env import make_envs
+
+    envs = ScanNavVectorEnv("tiny", num_envs=2, config=EnvConfig(obs_mode="depth"))
+    cfg = TrainConfig(seed=0, total_env_steps=128, torch_threads=1, network=SMALL,
+                      ppo=PPOConfig(horizon_steps=16, update_epochs=1, imitation_coef=0.6, imitation_decay_steps=96))
+    stats = Trainer(envs, cfg, None).train()
+    assert [s.imitation_coef for s in stats] == pytest.approx([0.6 * max(0.0, 1 - n / 96) for n in (32, 64, 96, 128)])
+    assert all(np.isfinite(s.imitation_loss) for s in stats)
+    with pytest.raises(ValueError, match="RouteTeacher needs a native scannav vector env"):
+        Trainer(make_envs(2), cfg, tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_coefficients_and_collectors_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="imitation_coef must be >= 0"):
+        PPOConfig(imitation_coef=-0.1)
+    with pytest.raises(ValueError, match="imitation_decay_steps must be >= 0"):
+        PPOConfig(imitation_decay_steps=-5)
+    envs = ScanNavVectorEnv("tiny", num_envs=2, config=EnvConfig(obs_mode="depth"))
+    cfg = TrainConfig(seed=0, torch_threads=1, network=SMALL, ppo=PPOConfig(imitation_coef=1.0))
+    with pytest.raises(ValueError, match="needs the local rollout collector"):
+        Trainer(envs, cfg, tmp_path / "r", collector=RolloutCollector(envs, ("collision",), 0.99, False))
+    assert not (tmp_path / "r").exists()
+
+
+ARGS = ["--course", "tiny", "--obs", "depth", "--envs", "2", "--horizon", "32", "--threads", "1", "--no-progress"]
+
+
+def test_cli_flags_reach_the_run_and_bad_uses_are_refused(tmp_path, capsys):
+    rd = str(tmp_path)
+    assert main(["train", *ARGS, "--total-steps", "128", "--imitate", "0.5", "--imitate-decay-steps", "1000",
+                 "--name", "r", "--runs-dir", rd]) == 0
+    ppo = runs.read_run_config(tmp_path / "r")["train"]["ppo"]
+    assert ppo["imitation_coef"] == 0.5 and ppo["imitation_decay_steps"] == 1000
+    before = sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir())
+    for argv, msg in (
+        (["--resume", "--imitate", "1.0", "--name", "r"], "--imitate and --imitate-decay-steps belong to a fresh run"),
+        ([*ARGS, "--imitate", "-1", "--name", "n1"], "imitation_coef must be >= 0"),
+        ([*ARGS, "--imitate-decay-steps", "100", "--name", "n2"], "--imitate-decay-steps needs --imitate"),
+        ([*ARGS, "--imitate", "1", "--backend", "ray", "--name", "n3"], "--imitate needs --backend local"),
+    ):
+        assert main(["train", *argv, "--total-steps", "128", "--runs-dir", rd, "--no-progress"]) == 2, argv
+        assert msg in capsys.readouterr().err, argv
+    assert sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # the refused runs wrote no folder
