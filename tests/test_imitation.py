@@ -78,7 +78,8 @@ def _labels_match_followers(collector, envs, info, followers_of, steps, rng):
     the poses the env last reported (``info``)."""
     checked = 0
     for _ in range(steps):
-        got = collector.teacher()
+        got, w = collector.teacher(None)
+        assert np.all(w == 1.0)
         for i in range(envs.num_envs):
             want = followers_of(i).act_pose(np.asarray(info["pos_world_m"][i]), float(info["yaw_rad"][i]))
             np.testing.assert_allclose(got[i], want, atol=1e-6, err_msg=f"sub-env {i}")
@@ -127,7 +128,7 @@ def test_rollout_records_one_label_per_observation():
     tr.collector.reset(3)
     _, info = envs.reset(seed=3)  # the collector's reset, redone to read the start poses
     rollout, _ = tr.collector.collect(tr.model, tr.rng, 8)
-    assert rollout.teacher_actions.shape == (8, 2, 3)
+    assert rollout.teacher_actions.shape == (8, 2, 3) and torch.equal(rollout.teacher_weights, torch.ones(8, 2))
     rf = RouteFollower(envs.course.route_m, FLIGHT)
     for i in range(2):
         np.testing.assert_allclose(rollout.teacher_actions[0, i].numpy(),
@@ -200,17 +201,75 @@ ARGS = ["--course", "tiny", "--obs", "depth", "--envs", "2", "--horizon", "32", 
 def test_cli_flags_reach_the_run_and_bad_uses_are_refused(tmp_path, capsys):
     rd = str(tmp_path)
     assert main(["train", *ARGS, "--total-steps", "128", "--imitate", "0.5", "--imitate-decay-steps", "1000",
-                 "--name", "r", "--runs-dir", rd]) == 0
+                 "--imitate-when", "unsafe", "--name", "r", "--runs-dir", rd]) == 0
     ppo = runs.read_run_config(tmp_path / "r")["train"]["ppo"]
-    assert ppo["imitation_coef"] == 0.5 and ppo["imitation_decay_steps"] == 1000
+    assert ppo["imitation_coef"] == 0.5 and ppo["imitation_decay_steps"] == 1000 and ppo["imitation_only_unsafe"]
     before = sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir())
     for argv, msg in (
-        (["--resume", "--imitate", "1.0", "--name", "r"], "--imitate and --imitate-decay-steps belong to a fresh run"),
+        (["--resume", "--imitate", "1.0", "--name", "r"], "--imitate, --imitate-when and --imitate-decay-steps belong"),
         ([*ARGS, "--imitate", "-1", "--name", "n1"], "imitation_coef must be >= 0"),
-        ([*ARGS, "--imitate-decay-steps", "100", "--name", "n2"], "--imitate-decay-steps needs --imitate"),
+        ([*ARGS, "--imitate-decay-steps", "100", "--name", "n2"], "--imitate-decay-steps and --imitate-when need --imitate"),
+        ([*ARGS, "--imitate-when", "unsafe", "--name", "n4"], "--imitate-decay-steps and --imitate-when need --imitate"),
         ([*ARGS, "--imitate", "1", "--backend", "ray", "--name", "n3"], "--imitate needs --backend local"),
     ):
         assert main(["train", *argv, "--total-steps", "128", "--runs-dir", rd, "--no-progress"]) == 2, argv
         assert msg in capsys.readouterr().err, argv
     assert sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir()) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # the refused runs wrote no folder
+
+
+def _corridor_follower():
+    """The corridor's follower on a 1-drone world: walls' inner faces at y = +-1.5 m, floor z = 0, 12 m long."""
+    from scannav.world.course_yaml import load_course
+    from scannav.world.world import WorldBatch
+
+    course = load_course("corridor")
+    return MoverAwareFollower(course, WorldBatch(course, WorldConfig(), 1), FLIGHT)
+
+
+def test_held_action_clearance_by_closed_form():
+    """At (2, 0.9, 1.5) heading +x the side wall is 0.6 m away all the way down the corridor; heading +y at
+    0.1 m per action (gas -2/3), 1 action ends 0.5 m from it, 5 actions 0.1 m; hovering at the centre, 1.5 m
+    (walls and floor)."""
+    from scannav.agent.teacher import held_action_clearance_m
+
+    f = _corridor_follower()
+    p = np.array([2.0, 0.9, 1.5])
+    assert held_action_clearance_m(f, p, 0.0, np.array([1.0, 0.0, 0.0]), 5) == pytest.approx(0.6)
+    slow = np.array([-2.0 / 3.0, 0.0, 0.0])
+    assert held_action_clearance_m(f, p, np.pi / 2, slow, 1) == pytest.approx(0.5)
+    assert held_action_clearance_m(f, p, np.pi / 2, slow, 5) == pytest.approx(0.1)
+    assert held_action_clearance_m(f, np.array([2.0, 0.0, 1.5]), 0.0, np.array([-1.0, 0.0, 0.0]), 5) == pytest.approx(1.5)
+
+
+def test_unsafe_mode_labels_only_where_the_policys_action_would_collide():
+    envs = ScanNavVectorEnv("corridor", num_envs=2, config=EnvConfig(obs_mode="depth"))
+    teacher = RouteTeacher(envs, only_when_unsafe=True)
+    envs.reset(seed=0)
+    envs.task.world.pos_world_m[:] = [[2.0, 0.0, 1.5], [2.0, 0.9, 1.5]]
+    envs.task.world.yaw_rad[:] = [0.0, np.pi / 2]
+    labels, w = teacher(np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]], dtype=np.float32))
+    assert w.tolist() == [0.0, 1.0]  # straight down the middle: 1.5 m clear; full gas at the wall: into it
+    rf = RouteFollower(envs.course.route_m, FLIGHT)
+    np.testing.assert_allclose(labels[1], rf.act_pose(np.array([2.0, 0.9, 1.5]), np.pi / 2), atol=1e-6)
+    with pytest.raises(ValueError, match="needs the policy's actions"):
+        teacher(None)
+    with pytest.raises(ValueError, match="horizon_steps must be >= 1"):
+        RouteTeacher(envs, horizon_steps=0)
+    # Moving walls and nets: the weights are still 0 or 1, and some states are judged unsafe.
+    dyn = ScanNavVectorEnv("dynamic", num_envs=3, config=EnvConfig(obs_mode="depth"))
+    t_dyn, rng, seen = RouteTeacher(dyn, only_when_unsafe=True), np.random.default_rng(2), []
+    dyn.reset(seed=4)
+    for _ in range(30):
+        a = np.tile([1.0, 0.0, 0.0], (3, 1)).astype(np.float32)
+        seen.append(t_dyn(a)[1])
+        dyn.step(rng.uniform(-1, 1, (3, 3)).astype(np.float32))
+    seen = np.concatenate(seen)
+    assert set(np.unique(seen)) <= {0.0, 1.0} and 0 < seen.mean() < 1
+
+
+def test_weighted_loss_by_hand():
+    """Per-sample losses 0.89 and 4.01 (test_imitation_loss_by_hand), weights 0 and 1: (0 + 4.01) / 2."""
+    mean = torch.tensor([[0.5, 1.3, -0.2], [-1.5, 0.9, 2.0]])
+    teacher = torch.tensor([[0.0, 1.0, -1.0], [-1.0, 1.0, 0.0]])
+    assert float(imitation_loss(mean, teacher, weights=torch.tensor([0.0, 1.0]))) == pytest.approx(2.005)

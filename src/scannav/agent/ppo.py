@@ -71,6 +71,8 @@ class PPOBatch:
     """V_old(s), (B,) (for explained variance)."""
     teacher_actions: torch.Tensor | None = None
     """The privileged teacher's action at each state, (B, A) in [-1, 1] (None: no teacher)."""
+    teacher_weights: torch.Tensor | None = None
+    """Each label's weight, (B,) (None: all 1)."""
 
     @property
     def size(self) -> int:
@@ -104,8 +106,11 @@ class UpdateStats:
     """c_im the update used."""
 
 
-def imitation_loss(mean: torch.Tensor, teacher: torch.Tensor, low: float = -1.0, high: float = 1.0) -> torch.Tensor:
-    """Mean over the batch of ||μ - a_teacher||^2 (summed over action dims), where μ counts as clipped.
+def imitation_loss(mean: torch.Tensor, teacher: torch.Tensor, low: float = -1.0, high: float = 1.0,
+                   weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean over the batch of w ||μ - a_teacher||^2 (summed over action dims; w = 1 without ``weights``), where
+    μ counts as clipped. The mean is over every sample, weighted or not, so a teacher that intervenes on a
+    tenth of the states gives a tenth of the pull.
 
     The env clips actions to [low, high], so a mean beyond a bound on the side of a teacher action at
     that bound (full gas: teacher 1, μ 1.3) flies exactly the teacher's action and costs nothing; any
@@ -114,7 +119,8 @@ def imitation_loss(mean: torch.Tensor, teacher: torch.Tensor, low: float = -1.0,
     diff = mean - teacher
     saturated = ((teacher >= high) & (mean >= high)) | ((teacher <= low) & (mean <= low))
     diff = torch.where(saturated, torch.zeros_like(diff), diff)
-    return (diff * diff).sum(-1).mean()
+    per_sample = (diff * diff).sum(-1)
+    return (per_sample if weights is None else per_sample * weights.to(per_sample.dtype)).mean()
 
 
 def _index_obs(obs: dict[str, torch.Tensor] | Normalised, idx: torch.Tensor):
@@ -169,7 +175,8 @@ def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: fl
     im = float("nan")
     if batch.teacher_actions is not None:  # logged even at c_im = 0 (a decayed schedule): how far from the teacher
         l_im = imitation_loss(mean, batch.teacher_actions[idx].to(mean.dtype),
-                              float(model.action_low.min()), float(model.action_high.max()))
+                              float(model.action_low.min()), float(model.action_high.max()),
+                              None if batch.teacher_weights is None else batch.teacher_weights[idx])
         if imitation_coef > 0:
             loss = loss + imitation_coef * l_im
         im = float(l_im.detach())

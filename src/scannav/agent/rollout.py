@@ -104,6 +104,8 @@ class Rollout:
     backend's learner applies the run's one reward scaler to these."""
     teacher_actions: torch.Tensor | None = None
     """(T, N, A) the privileged teacher's action at each observation (None: no teacher)."""
+    teacher_weights: torch.Tensor | None = None
+    """(T, N) each label's weight in the imitation loss (1, or 0 where the teacher does not intervene)."""
 
     def to_batch(self, gamma: float, lam: float) -> PPOBatch:
         """GAE over the rollout, then flatten the valid steps into a :class:`PPOBatch`."""
@@ -120,6 +122,7 @@ class Rollout:
             advantages=flat(torch.from_numpy(adv)), returns=flat(torch.from_numpy(ret)),
             values=flat(torch.from_numpy(self.values.astype(np.float32))),
             teacher_actions=None if self.teacher_actions is None else flat(self.teacher_actions),
+            teacher_weights=None if self.teacher_weights is None else flat(self.teacher_weights),
         )
 
 
@@ -167,9 +170,10 @@ class RolloutCollector:
     """Steps a vector env with a policy and keeps the state that spans rollouts (current obs, episode sums)."""
 
     def __init__(self, envs: VectorEnv, reward_terms: Sequence[str], gamma: float, normalize_reward: bool,
-                 teacher: Callable[[], np.ndarray] | None = None) -> None:
-        """``teacher``: called before each step, gives the (N, A) labels of the current observations
-        (:class:`~scannav.agent.teacher.RouteTeacher`); they are recorded, never executed."""
+                 teacher: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+        """``teacher``: called before each step with the policy's mean actions (N, A), gives the (N, A) labels
+        of the current observations and their (N,) weights (:class:`~scannav.agent.teacher.RouteTeacher`);
+        they are recorded, never executed."""
         check_vector_env(envs)
         self.envs = envs
         self.teacher = teacher
@@ -207,7 +211,7 @@ class RolloutCollector:
         keys, n = model.obs_keys, self.num_envs
         adim = model.action_dim
         bufs: dict[str, list] = {k: [] for k in ("obs", "act", "logp", "mean", "val", "rew", "nval", "term",
-                                                 "trunc", "valid", "raw", "teach")}
+                                                 "trunc", "valid", "raw", "teach", "tw")}
         episodes: list[EpisodeRecord] = []
         finished = np.zeros(n, dtype=bool)
         t = 0
@@ -224,7 +228,9 @@ class RolloutCollector:
             action, logp, mean, value = model.act(obs_t, noise)
             env_action = model.clip_action(action).numpy()
             if self.teacher is not None:  # labels of this observation: read before the step moves the drones
-                bufs["teach"].append(torch.from_numpy(np.asarray(self.teacher(), dtype=np.float32)))
+                labels, weights = self.teacher(mean.numpy())
+                bufs["teach"].append(torch.from_numpy(np.asarray(labels, dtype=np.float32)))
+                bufs["tw"].append(torch.from_numpy(np.asarray(weights, dtype=np.float32)))
             next_obs, reward, term, trunc, info = self.envs.step(env_action)
             reward = np.asarray(reward, dtype=np.float64)
             term, trunc = np.asarray(term, dtype=bool), np.asarray(trunc, dtype=bool)
@@ -260,6 +266,7 @@ class RolloutCollector:
             next_values=next_values, terminated=np.stack(bufs["term"]), truncated=trunc_all,
             valid=np.stack(bufs["valid"]), raw_rewards=np.stack(bufs["raw"]),
             teacher_actions=torch.stack(bufs["teach"]) if bufs["teach"] else None,
+            teacher_weights=torch.stack(bufs["tw"]) if bufs["tw"] else None,
         )
         return rollout, episodes
 

@@ -17,6 +17,14 @@ still sees RGB-D only; the teacher's privileged pose, route and mover state neve
 :class:`~scannav.env.vector_env.ScanNavVectorEnv`, or a :class:`~scannav.env.procgen_env.ProcgenVectorEnv`
 whose sub-envs each fly their own course) after every step, so its labels belong to the observations
 the step returned, including the reset observations of SAME_STEP autoreset.
+
+**Labels only where the policy is about to collide** (``only_when_unsafe``, ``scannav train --imitate-when
+unsafe``). A goal-blind policy cannot see which of two openings, or which side of a tree, the route takes,
+so labels everywhere ask it for the route's choice when it has committed to another that flies just as well.
+In this mode a label counts (weight 1) only where the policy's own deterministic action, held for
+``horizon_steps`` actions, would bring the drone within ``margin_m`` of an obstacle (the onboard detector's
+collision distance by default), moving walls and nets advanced on their schedule; elsewhere its weight is 0
+and PPO alone decides (interventions, as in HG-DAgger, Kelly et al. 2019).
 """
 
 from __future__ import annotations
@@ -26,6 +34,36 @@ import weakref
 import numpy as np
 
 from ..eval.scripted import MoverAwareFollower
+from ..perception.obstacles import DetectorConfig
+from ..world.distance import primitive_sdf
+from ..world.motion import advance_movers, mover_offsets_m
+
+
+def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
+                            action: np.ndarray, horizon_steps: int) -> float:
+    """Least distance (m) from the drone centre to any obstacle surface if ``action`` (clipped to [-1, 1]) is
+    held for ``horizon_steps`` actions from the pose, each action an ideal step (yaw, then forward and climb),
+    sampled at the half and the end of each step; movers advance on their schedule (privileged state)."""
+    f, course = follower.flight, follower.course
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    fwd = f.min_forward_step_m + 0.5 * (a[0] + 1.0) * (f.max_forward_step_m - f.min_forward_step_m)
+    w = follower.world
+    movers = follower.table.m > 0
+    if movers:
+        s_m, d = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
+        count = int(w.action_count[follower.i])
+    p, yaw, best = np.asarray(pos_world_m, dtype=np.float64).copy(), float(yaw_rad), np.inf
+    for k in range(horizon_steps):
+        yaw += a[1] * f.max_yaw_step_rad
+        step = np.array([fwd * np.cos(yaw), fwd * np.sin(yaw), a[2] * f.max_climb_step_m])
+        pts = np.stack([p + 0.5 * step, p + step])
+        off = None
+        if movers:  # the state after action count + k, as the follower predicts it
+            s_m, d = advance_movers(follower.table, s_m, d, count + k, w.cfg.mover_every_n_actions)
+            off = mover_offsets_m(follower.table, s_m)
+        best = min(best, float(primitive_sdf(course.geometry, pts, off).min()))
+        p = p + step
+    return best
 
 
 class RouteTeacher:
@@ -37,12 +75,17 @@ class RouteTeacher:
     draws it, so a follower is rebuilt only for new courses).
     """
 
-    def __init__(self, envs) -> None:
+    def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 5,
+                 margin_m: float = DetectorConfig().threshold_m) -> None:
         task = getattr(envs, "task", None)
         if task is None or not hasattr(task, "world"):
             raise ValueError(f"RouteTeacher needs a native scannav vector env (ScanNavVectorEnv or "
                              f"ProcgenVectorEnv), got {type(envs).__name__}")
+        if horizon_steps < 1 or not margin_m > 0:
+            raise ValueError(f"RouteTeacher: horizon_steps must be >= 1 and margin_m > 0, got {horizon_steps}, "
+                             f"{margin_m}")
         self.envs, self.num_envs = envs, int(envs.num_envs)
+        self.only_when_unsafe, self.horizon_steps, self.margin_m = bool(only_when_unsafe), int(horizon_steps), float(margin_m)
         self.flight = envs.cfg.world.flight
         self._multi = hasattr(task, "tasks")
         # Keyed by the sub-task object itself (weakly): a freed task's id may be reused by a new course's.
@@ -58,11 +101,24 @@ class RouteTeacher:
             f = per_task[index] = MoverAwareFollower(task.course, task.world, self.flight, index=index)
         return f
 
-    def __call__(self) -> np.ndarray:
+    def __call__(self, student_actions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(labels (N, 3) float32, weights (N,) float32) for the current observations.
+
+        ``student_actions`` (N, 3): the policy's deterministic actions there, needed with ``only_when_unsafe``
+        (weights 1 where holding them comes within ``margin_m`` of an obstacle, else 0); otherwise every
+        weight is 1.
+        """
+        if self.only_when_unsafe and student_actions is None:
+            raise ValueError("RouteTeacher(only_when_unsafe=True) needs the policy's actions to judge them")
         task = self.envs.task
         pos, yaw = task.world.pos_world_m, task.world.yaw_rad
         out = np.empty((self.num_envs, 3), dtype=np.float32)
+        weight = np.ones(self.num_envs, dtype=np.float32)
         for i in range(self.num_envs):
             f = self._follower(task.tasks[i], 0) if self._multi else self._follower(task, i)
-            out[i] = f.act_pose(pos[i].copy(), float(yaw[i]))
-        return out
+            p = pos[i].copy()
+            out[i] = f.act_pose(p, float(yaw[i]))
+            if self.only_when_unsafe:
+                clear = held_action_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps)
+                weight[i] = float(clear < self.margin_m)
+        return out, weight

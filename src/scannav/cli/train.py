@@ -69,6 +69,9 @@ def register(sub) -> None:
                    help="add C x ||mean action - privileged route follower's action||^2 to the PPO loss, the "
                         "follower queried at every state the policy visits (DAgger-style labels, never executed; "
                         "the policy still sees RGB-D only); default 0: the paper's PPO")
+    t.add_argument("--imitate-when", choices=("always", "unsafe"), default=None,
+                   help="always (default): every label counts; unsafe: only where the policy's own action, held "
+                        "for 5 actions, would come within the onboard collision distance (the teacher intervenes)")
     t.add_argument("--imitate-decay-steps", type=int, default=0, metavar="N",
                    help="let the --imitate weight fall linearly to 0 over N env steps (default 0: constant)")
     t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
@@ -154,6 +157,7 @@ def build_train_config(args):
     ppo = PPOConfig(rollout_mode=args.rollout, horizon_steps=args.horizon, update_epochs=args.epochs,
                     num_minibatches=args.minibatches, learning_rate=args.lr, anneal_lr=args.anneal_lr,
                     imitation_coef=args.imitate, imitation_decay_steps=args.imitate_decay_steps,
+                    imitation_only_unsafe=args.imitate_when == "unsafe",
                     gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
@@ -268,8 +272,9 @@ def cmd_train(args) -> int:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         if args.anneal_lr:
             raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
-        if args.imitate or args.imitate_decay_steps:
-            raise ValueError("--imitate and --imitate-decay-steps belong to a fresh run; --resume keeps the run's own")
+        if args.imitate or args.imitate_decay_steps or args.imitate_when:
+            raise ValueError("--imitate, --imitate-when and --imitate-decay-steps belong to a fresh run; --resume "
+                             "keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
@@ -277,8 +282,8 @@ def cmd_train(args) -> int:
         if args.imitate and args.backend == "ray":
             raise ValueError("--imitate needs --backend local: the teacher reads the vector env's poses in the "
                              "learner's process, and Ray's rollout workers do not label their rollouts")
-        if args.imitate_decay_steps and not args.imitate:
-            raise ValueError("--imitate-decay-steps needs --imitate C with C > 0")
+        if (args.imitate_decay_steps or args.imitate_when) and not args.imitate:
+            raise ValueError("--imitate-decay-steps and --imitate-when need --imitate C with C > 0")
         if getattr(args, "mix_mirror_prob", None) is not None and args.course != "procgen":
             raise ValueError("--mix-mirror-prob needs --course procgen (it mirrors the --mix courses)")
         if getattr(args, "hall_prob", None) is not None and args.course != "procgen":
