@@ -110,7 +110,7 @@ class PPOConfig:
     imitation_decay_steps: int = 0
     """Env steps over which c_im falls linearly to 0 (counted from the run's step 0); 0 keeps it constant."""
     imitation_only_unsafe: bool = False
-    """Count a label only where the policy's own action, held for 5 actions, would come within the onboard
+    """Count a label only where the policy's own action, held for 3 actions, would come within the onboard
     collision distance of an obstacle (``RouteTeacher(only_when_unsafe=True)``); False: every label."""
 
     def __post_init__(self) -> None:

@@ -75,7 +75,7 @@ class RouteTeacher:
     draws it, so a follower is rebuilt only for new courses).
     """
 
-    def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 5,
+    def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 3,
                  margin_m: float = DetectorConfig().threshold_m) -> None:
         task = getattr(envs, "task", None)
         if task is None or not hasattr(task, "world"):

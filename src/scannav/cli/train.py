@@ -71,7 +71,7 @@ def register(sub) -> None:
                         "the policy still sees RGB-D only); default 0: the paper's PPO")
     t.add_argument("--imitate-when", choices=("always", "unsafe"), default=None,
                    help="always (default): every label counts; unsafe: only where the policy's own action, held "
-                        "for 5 actions, would come within the onboard collision distance (the teacher intervenes)")
+                        "for 3 actions, would come within the onboard collision distance (the teacher intervenes)")
     t.add_argument("--imitate-decay-steps", type=int, default=0, metavar="N",
                    help="let the --imitate weight fall linearly to 0 over N env steps (default 0: constant)")
     t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
