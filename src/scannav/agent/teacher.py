@@ -41,7 +41,7 @@ from ..world.motion import advance_movers, mover_offsets_m
 
 def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
                             action: np.ndarray, horizon_steps: int) -> float:
-    """Least distance (m) from the drone centre to any obstacle surface if ``action`` (clipped to [-1, 1]) is
+    """Least distance (m) from the drone centre to any surface (floors included) if ``action`` (clipped to [-1, 1]) is
     held for ``horizon_steps`` actions from the pose, each action an ideal step (yaw, then forward and climb),
     sampled at the half and the end of each step; movers advance on their schedule (privileged state)."""
     f, course = follower.flight, follower.course
@@ -67,7 +67,8 @@ def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarra
 
 
 class RouteTeacher:
-    """``teacher()`` → (N, 3) float32: each sub-env's route-follower action (gas, rotation, elevation) now.
+    """``teacher(student_actions)`` → (labels, weights): each sub-env's route-follower action (gas, rotation,
+    elevation) now, (N, 3) float32, and its weight in the imitation loss, (N,) float32.
 
     ``envs``: a native scannav vector env (its ``task`` is a TaskBatch of N drones on one course, or a
     MultiCourseTask of N single-drone TaskBatches). Followers are built per course on first use and kept
