@@ -53,7 +53,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
                "general": [("procgen", 40, 0.3), ("static", 20, 0.1)],
-               "navigator": [("procgen", 40, 0.25), ("static", 20, 0.45)]}
+               "navigator": [("procgen", 40, 0.5), ("static", 20, 0.7)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
 never trained on), one episode each.
@@ -78,10 +78,10 @@ about 0.3 %; on static (seeds 0-19) 6 / 4 (10/20), other kernels 0 / 4 (4/20): i
 turns by heart (it trained on static mirrored too), so static is a volatile row, and the bar is 2/20, which
 fails at the pooled 35 % with a probability of about 0.2 %; dynamic 0/20 with both (no row: issue 14 asks
 for 8 of 10).
-Navigator (navigator-s0 checkpoint 770, shipped 2026-12-18) on test courses 8 / 5 / 5 / 5 (23/40), other
-kernels 7 / 5 / 4 / 3 (19/40): the bar of 10/40 fails for a policy at 47.5 % with a binomial probability
-of about 0.1 %. Navigator on static (seeds 0-19) 8 / 7 (15/20) with both kernel sets: the bar of 9/20 fails
-at 75 % with a probability of about 0.1 %. Dynamic 1/20 (both): no row."""
+Navigator (navigator-t2 checkpoint 60, shipped 2026-12-21) on test courses 8 / 8 / 7 / 6 (29/40), other
+kernels the same: the bar of 20/40 fails for a policy at 72.5 % with a binomial probability of about 0.07 %.
+Navigator on static (seeds 0-19) 10 / 9 (19/20) with both kernel sets (92 % on 50 validation episodes): the
+bar of 14/20 fails at 92 % with a probability of about 0.06 %. Dynamic 1/20 (both): no row."""
 
 
 def _fly_row(pol, name, course, episodes):
