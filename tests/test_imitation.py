@@ -63,7 +63,7 @@ def test_zero_coefficient_is_the_papers_loss_and_a_positive_one_adds_the_term():
     cfg = PPOConfig()
     paper, parts = ppo_loss(model, dataclasses.replace(batch, teacher_actions=None), idx, 1.0, cfg)
     zero, _ = ppo_loss(model, batch, idx, 1.0, cfg, imitation_coef=0.0)
-    assert torch.equal(paper, zero) and np.isnan(parts["im"])
+    assert torch.equal(paper, zero) and parts["im"] is None
     with torch.no_grad():
         want = imitation_loss(model.policy(batch.obs), batch.teacher_actions)
     _, parts = ppo_loss(model, batch, idx, 1.0, cfg, imitation_coef=0.0)  # logged, not added
@@ -177,7 +177,7 @@ def test_decay_schedule_by_hand(tmp_path):
                       ppo=PPOConfig(horizon_steps=16, update_epochs=1, imitation_coef=0.6, imitation_decay_steps=96))
     stats = Trainer(envs, cfg, None).train()
     assert [s.imitation_coef for s in stats] == pytest.approx([0.6 * max(0.0, 1 - n / 96) for n in (32, 64, 96, 128)])
-    assert all(np.isfinite(s.imitation_loss) for s in stats)
+    assert all(s.imitation_loss is not None and np.isfinite(s.imitation_loss) for s in stats)
     with pytest.raises(ValueError, match="RouteTeacher needs a native scannav vector env"):
         Trainer(make_envs(2), cfg, tmp_path / "x")
     assert not (tmp_path / "x").exists()

@@ -100,8 +100,8 @@ class UpdateStats:
     """1 - Var(R - V_old)/Var(R)."""
     learning_rate: float
     """Learning rate used."""
-    imitation_loss: float = float("nan")
-    """Mean :func:`imitation_loss` over the minibatches, whatever c_im (NaN without teacher labels)."""
+    imitation_loss: float | None = None
+    """Mean :func:`imitation_loss` over the minibatches, whatever c_im (None without teacher labels)."""
     imitation_coef: float = 0.0
     """c_im the update used."""
 
@@ -172,7 +172,7 @@ def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: fl
     value_loss = ((model.value(obs) - batch.returns[idx]) ** 2).mean()
     entropy = gaussian_entropy(model.policy.log_std)
     loss = -l_clip + kl_beta * kl + cfg.vf_coef * value_loss - cfg.ent_coef * entropy
-    im = float("nan")
+    im = None
     if batch.teacher_actions is not None:  # logged even at c_im = 0 (a decayed schedule): how far from the teacher
         l_im = imitation_loss(mean, batch.teacher_actions[idx].to(mean.dtype),
                               float(model.action_low.min()), float(model.action_high.max()),
@@ -202,7 +202,8 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
     batch = _normalised_once(model, batch)
     policy_params = list(model.policy.parameters())
     value_params = list(model.value.parameters())
-    sums = {"pl": 0.0, "vl": 0.0, "ent": 0.0, "kl": 0.0, "cf": 0.0, "im": 0.0}
+    sums = {"pl": 0.0, "vl": 0.0, "ent": 0.0, "kl": 0.0, "cf": 0.0}
+    im_sum: float | None = None
     count = 0
     for _ in range(cfg.update_epochs):
         perm = torch.from_numpy(rng.permutation(n))
@@ -224,6 +225,8 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
                 grad_scaler.update()
             for k in sums:
                 sums[k] += parts[k]
+            if parts["im"] is not None:
+                im_sum = (im_sum or 0.0) + parts["im"]
             count += 1
     with torch.no_grad():
         kl_mean = _batch_kl(model, batch)
@@ -234,7 +237,7 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
         policy_loss=sums["pl"] / count, value_loss=sums["vl"] / count, entropy=sums["ent"] / count,
         kl=kl_mean, kl_beta=new_beta, clip_frac=sums["cf"] / count, explained_variance=ev,
         learning_rate=float(optimizer.param_groups[0]["lr"]),
-        imitation_loss=sums["im"] / count, imitation_coef=float(imitation_coef),
+        imitation_loss=None if im_sum is None else im_sum / count, imitation_coef=float(imitation_coef),
     )
 
 
