@@ -34,7 +34,6 @@ import weakref
 import numpy as np
 
 from ..eval.scripted import MoverAwareFollower
-from ..perception.obstacles import DetectorConfig
 from ..world.distance import primitive_sdf
 from ..world.motion import advance_movers, mover_offsets_m
 
@@ -52,17 +51,18 @@ def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarra
     if movers:
         s_m, d = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
         count = int(w.action_count[follower.i])
-    p, yaw, best = np.asarray(pos_world_m, dtype=np.float64).copy(), float(yaw_rad), np.inf
-    for k in range(horizon_steps):
+    p, yaw, pts = np.asarray(pos_world_m, dtype=np.float64).copy(), float(yaw_rad), []
+    for _ in range(horizon_steps):
         yaw += a[1] * f.max_yaw_step_rad
         step = np.array([fwd * np.cos(yaw), fwd * np.sin(yaw), a[2] * f.max_climb_step_m])
-        pts = np.stack([p + 0.5 * step, p + step])
-        off = None
-        if movers:  # the state after action count + k, as the follower predicts it
-            s_m, d = advance_movers(follower.table, s_m, d, count + k, w.cfg.mover_every_n_actions)
-            off = mover_offsets_m(follower.table, s_m)
-        best = min(best, float(primitive_sdf(course.geometry, pts, off).min()))
+        pts.append(np.stack([p + 0.5 * step, p + step]))
         p = p + step
+    if not movers:  # one scene for every step: one distance query for all the points
+        return float(primitive_sdf(course.geometry, np.concatenate(pts)).min())
+    best = np.inf
+    for k, step_pts in enumerate(pts):  # the movers' state after action count + k, as the follower predicts it
+        s_m, d = advance_movers(follower.table, s_m, d, count + k, w.cfg.mover_every_n_actions)
+        best = min(best, float(primitive_sdf(course.geometry, step_pts, mover_offsets_m(follower.table, s_m)).min()))
     return best
 
 
@@ -77,11 +77,14 @@ class RouteTeacher:
     """
 
     def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 3,
-                 margin_m: float = DetectorConfig().threshold_m) -> None:
+                 margin_m: float | None = None) -> None:
+        """``margin_m`` None: the env's own onboard collision distance (``EnvConfig.detector.threshold_m``)."""
         task = getattr(envs, "task", None)
         if task is None or not hasattr(task, "world"):
             raise ValueError(f"RouteTeacher needs a native scannav vector env (ScanNavVectorEnv or "
                              f"ProcgenVectorEnv), got {type(envs).__name__}")
+        if margin_m is None:
+            margin_m = envs.cfg.detector.threshold_m
         if horizon_steps < 1 or not margin_m > 0:
             raise ValueError(f"RouteTeacher: horizon_steps must be >= 1 and margin_m > 0, got {horizon_steps}, "
                              f"{margin_m}")
