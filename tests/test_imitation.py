@@ -204,18 +204,28 @@ def test_cli_flags_reach_the_run_and_bad_uses_are_refused(tmp_path, capsys):
                  "--imitate-when", "unsafe", "--name", "r", "--runs-dir", rd]) == 0
     ppo = runs.read_run_config(tmp_path / "r")["train"]["ppo"]
     assert ppo["imitation_coef"] == 0.5 and ppo["imitation_decay_steps"] == 1000 and ppo["imitation_only_unsafe"]
+    assert ppo["imitation_label"] == "route"
+    # --imitate-label nearest-safe implies --imitate-when unsafe.
+    assert main(["train", *ARGS, "--total-steps", "128", "--imitate", "2", "--imitate-label", "nearest-safe",
+                 "--name", "ns", "--runs-dir", rd, "--no-progress"]) == 0
+    ppo_ns = runs.read_run_config(tmp_path / "ns")["train"]["ppo"]
+    assert ppo_ns["imitation_label"] == "nearest_safe" and ppo_ns["imitation_only_unsafe"]
     before = sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir())
     for argv, msg in (
-        (["--resume", "--imitate", "1.0", "--name", "r"], "--imitate, --imitate-when and --imitate-decay-steps belong"),
+        (["--resume", "--imitate", "1.0", "--name", "r"], "--imitate, --imitate-when, --imitate-label and"),
+        (["--resume", "--imitate-label", "nearest-safe", "--name", "r"], "belong to a fresh run"),
         ([*ARGS, "--imitate", "-1", "--name", "n1"], "imitation_coef must be >= 0"),
-        ([*ARGS, "--imitate-decay-steps", "100", "--name", "n2"], "--imitate-decay-steps and --imitate-when need --imitate"),
-        ([*ARGS, "--imitate-when", "unsafe", "--name", "n4"], "--imitate-decay-steps and --imitate-when need --imitate"),
+        ([*ARGS, "--imitate-decay-steps", "100", "--name", "n2"], "and --imitate-label need --imitate C"),
+        ([*ARGS, "--imitate-when", "unsafe", "--name", "n4"], "and --imitate-label need --imitate C"),
+        ([*ARGS, "--imitate-label", "nearest-safe", "--name", "n5"], "and --imitate-label need --imitate C"),
+        ([*ARGS, "--imitate", "1", "--imitate-label", "nearest-safe", "--imitate-when", "always", "--name", "n6"],
+         "cannot be combined with --imitate-when always"),
         ([*ARGS, "--imitate", "1", "--backend", "ray", "--name", "n3"], "--imitate needs --backend local"),
     ):
         assert main(["train", *argv, "--total-steps", "128", "--runs-dir", rd, "--no-progress"]) == 2, argv
         assert msg in capsys.readouterr().err, argv
     assert sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir()) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # the refused runs wrote no folder
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ns", "r"]  # the refused runs wrote no folder
 
 
 def _corridor_follower():
@@ -273,3 +283,105 @@ def test_weighted_loss_by_hand():
     mean = torch.tensor([[0.5, 1.3, -0.2], [-1.5, 0.9, 2.0]])
     teacher = torch.tensor([[0.0, 1.0, -1.0], [-1.0, 1.0, 0.0]])
     assert float(imitation_loss(mean, teacher, weights=torch.tensor([0.0, 1.0]))) == pytest.approx(2.005)
+
+
+PILLAR_HALL = """
+name: pillar_hall
+bounds: {lo: [0.0, -3.0, 0.0], hi: [12.0, 3.0, 3.0]}
+elements:
+  - {type: floor, name: floor}
+  - {type: boundary_walls, name: walls}
+  - {type: cylinder, name: pillar, center: [6.0, 0.0, 1.5], radius: 0.6, height: 3.0}
+  - {type: sign, name: goal_sign, center: [11.95, 0.0, 1.5], width: 1.2, height: 1.0, thickness: 0.1}
+areas:
+  - {name: area1, lo: [0.0, -3.0, 0.0], hi: [6.0, 3.0, 3.0]}
+  - {name: area2, lo: [6.0, -3.0, 0.0], hi: [12.0, 3.0, 3.0]}
+start: {lo: [0.7, -0.3, 1.2], hi: [1.3, 0.3, 1.8], yaw_deg: 0}
+goal: {lo: [10.4, -0.6, 0.9], hi: [11.4, 0.6, 2.1]}
+route: [[1.0, 0.0, 1.5], [4.0, -1.8, 1.5], [8.0, -1.8, 1.5], [10.9, 0.0, 1.5]]
+"""
+
+
+def test_nearest_safe_label_by_hand_in_the_corridor():
+    """At (2, 0.9, 1.5) heading +x, 0.6 m from the left wall, hard left at full gas ([1, 1, 0]) hits the wall
+    within 3 actions. Of the 5^3 grid, [1, 0, 0] (straight on, 0.6 m clear, 1.8 m of route gained: the most) is
+    the nearest safe action: [1, 0.5, 0] reaches y = 0.9 + 0.6 (sin 0.25 + sin 0.5 + sin 0.75) = 1.75 > 1.5,
+    and every slower left turn ends nearer the wall than 0.45 m or is farther from [1, 1, 0] than 1."""
+    from scannav.agent.teacher import candidate_actions, held_action_clearance_m, nearest_safe_action
+
+    f = _corridor_follower()
+    p, student = np.array([2.0, 0.9, 1.5]), np.array([1.0, 1.0, 0.0])
+    assert held_action_clearance_m(f, p, 0.0, student, 3) < 0.45
+    label = nearest_safe_action(f, p, 0.0, student, candidate_actions(), 3, 0.45)
+    np.testing.assert_allclose(label, [1.0, 0.0, 0.0])
+    # Facing the wall 0.6 m away, every moving action comes within 0.45 m: the only safe label is a hover.
+    label = nearest_safe_action(f, p, np.pi / 2, student, candidate_actions(), 3, 0.45)
+    assert label[0] == -1.0
+    assert held_action_clearance_m(f, p, np.pi / 2, label, 3) >= 0.45
+    with pytest.raises(ValueError, match="levels must be >= 2"):
+        candidate_actions(1)
+
+
+def test_nearest_safe_label_keeps_the_policys_side_of_a_pillar(tmp_path):
+    """The route passes a pillar (radius 0.6 m at x = 6) on the right; a drone at (4, 0.3, 1.5) heading +x that
+    turns gently left ([1, 0.2, 0]: 0.11 m clear after 3 actions) is corrected to the nearest safe left turn
+    [1, 0.5, 0], not sent across the pillar's front to the route's side as the route follower's label does."""
+    from scannav.agent.teacher import candidate_actions, held_action_clearance_m, nearest_safe_action
+    from scannav.world.course_yaml import load_course
+    from scannav.world.world import WorldBatch
+
+    path = tmp_path / "pillar_hall.yaml"
+    path.write_text(PILLAR_HALL)
+    course = load_course(str(path))
+    f = MoverAwareFollower(course, WorldBatch(course, WorldConfig(), 1), FLIGHT)
+    p, student = np.array([4.0, 0.3, 1.5]), np.array([1.0, 0.2, 0.0])
+    assert held_action_clearance_m(f, p, 0.0, student, 3) < 0.45
+    assert held_action_clearance_m(f, p, 0.0, np.array([1.0, 0.0, 0.0]), 3) < 0.45  # straight on: into it
+    label = nearest_safe_action(f, p, 0.0, student, candidate_actions(), 3, 0.45)
+    np.testing.assert_allclose(label, [1.0, 0.5, 0.0])
+    assert held_action_clearance_m(f, p, 0.0, label, 3) >= 0.45
+    assert f.act_pose(p, 0.0)[1] < 0  # the route's label turns right, across the pillar's front
+
+
+def test_nearest_safe_teacher_on_generated_courses():
+    """Perturbed route-follower flights on generated courses: where the policy's action is unsafe, the
+    nearest-safe label is safe to hold whenever any grid action is, and is nearer the policy's action than
+    the route follower's label is; elsewhere the weight is 0."""
+    from scannav.agent.teacher import candidate_actions, held_action_clearance_m, held_actions_clearance_m
+
+    envs = ProcgenVectorEnv(4, config=EnvConfig(obs_mode="depth"),
+                            procgen=ProcgenEnvConfig(seed=3, difficulty=0.7))
+    ns = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe")
+    route = RouteTeacher(envs, only_when_unsafe=True)
+    envs.reset(seed=1)
+    rng, grid, d_ns, d_route, checked = np.random.default_rng(0), candidate_actions(), [], [], 0
+    for _ in range(60):
+        lr, _ = route(np.zeros((4, 3), np.float32))
+        a = np.clip(lr + rng.normal(0.0, 0.5, (4, 3)), -1, 1).astype(np.float32)
+        lab, w = ns(a)
+        lab_r, w_r = route(a)
+        np.testing.assert_array_equal(w, w_r)
+        for i in np.flatnonzero(w):
+            f = MoverAwareFollower(envs.task.courses[i], envs.task.tasks[i].world, FLIGHT)
+            pos, yaw = envs.task.world.pos_world_m[i].copy(), float(envs.task.world.yaw_rad[i])
+            if held_actions_clearance_m(f, pos, yaw, grid, 3)[0].max() >= ns.margin_m:
+                assert held_action_clearance_m(f, pos, yaw, lab[i], 3) >= ns.margin_m
+                checked += 1
+            d_ns.append(np.abs(lab[i] - a[i]).mean())
+            d_route.append(np.abs(lab_r[i] - a[i]).mean())
+        np.testing.assert_array_equal(lab[w == 0], lab_r[w == 0])
+        envs.step(a)
+    assert checked >= 10, checked
+    assert np.mean(d_ns) < 0.85 * np.mean(d_route), (np.mean(d_ns), np.mean(d_route))
+
+
+def test_nearest_safe_needs_unsafe_mode():
+    envs = ScanNavVectorEnv("corridor", num_envs=1, config=EnvConfig(obs_mode="depth"))
+    with pytest.raises(ValueError, match="needs only_when_unsafe=True"):
+        RouteTeacher(envs, label="nearest_safe")
+    with pytest.raises(ValueError, match="label must be one of"):
+        RouteTeacher(envs, only_when_unsafe=True, label="nearest")
+    with pytest.raises(ValueError, match="needs imitation_only_unsafe=True"):
+        PPOConfig(imitation_coef=1.0, imitation_label="nearest_safe")
+    with pytest.raises(ValueError, match="imitation_label must be"):
+        PPOConfig(imitation_label="safe")

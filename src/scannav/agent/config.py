@@ -112,6 +112,10 @@ class PPOConfig:
     imitation_only_unsafe: bool = False
     """Count a label only where the policy's own action, held for 3 actions, would come within the onboard
     collision distance of an obstacle (``RouteTeacher(only_when_unsafe=True)``); False: every label."""
+    imitation_label: str = "route"
+    """The teacher's label: ``"route"``, the route follower's action; ``"nearest_safe"`` (needs
+    ``imitation_only_unsafe``), the safe candidate action nearest the policy's own that makes progress along the
+    route (:func:`scannav.agent.teacher.nearest_safe_action`)."""
 
     def __post_init__(self) -> None:
         if self.rollout_mode not in ROLLOUT_MODES:
@@ -131,6 +135,12 @@ class PPOConfig:
         for name in ("vf_coef", "ent_coef", "imitation_coef", "imitation_decay_steps"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"PPOConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.imitation_label not in ("route", "nearest_safe"):
+            raise ValueError(f"PPOConfig.imitation_label must be 'route' or 'nearest_safe', got "
+                             f"{self.imitation_label!r}")
+        if self.imitation_label == "nearest_safe" and not self.imitation_only_unsafe:
+            raise ValueError("PPOConfig.imitation_label 'nearest_safe' corrects unsafe actions only: it needs "
+                             "imitation_only_unsafe=True")
 
 
 def cpu_has_native_bf16() -> bool:

@@ -25,6 +25,13 @@ In this mode a label counts (weight 1) only where the policy's own deterministic
 ``horizon_steps`` actions, would bring the drone within ``margin_m`` of an obstacle (the onboard detector's
 collision distance by default), moving walls and nets advanced on their schedule; elsewhere its weight is 0
 and PPO alone decides (interventions, as in HG-DAgger, Kelly et al. 2019).
+
+**Nearest-safe labels** (``label="nearest_safe"``, ``scannav train --imitate-label nearest-safe``). Even where
+it intervenes, the route follower's action can ask a goal-blind policy to switch openings. This label is instead
+the action nearest the policy's own that is safe over the same hold and gains at least half the route arc length
+the best safe action gains (:func:`nearest_safe_action`): a minimal correction, as a safety filter's
+projection onto the safe set, that leaves the policy's choice of opening alone. Arc length along the route is the
+same through either opening, so the progress test does not pick one.
 """
 
 from __future__ import annotations
@@ -38,32 +45,91 @@ from ..world.distance import primitive_sdf
 from ..world.motion import advance_movers, mover_offsets_m
 
 
+def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
+                             actions: np.ndarray, horizon_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(clearance (K,) m, end position (K, 3) world m) of each of K ``actions`` (K, 3), each clipped to [-1, 1]
+    and held for ``horizon_steps`` actions from the pose.
+
+    Each action is an ideal step (yaw, then forward and climb), sampled at the half and the end of each step;
+    the clearance is the least distance from the drone centre to any surface (floors included) over those
+    samples, with moving walls and nets advanced on their schedule (privileged state).
+    """
+    f, course = follower.flight, follower.course
+    a = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, 3), -1.0, 1.0)
+    k_n = len(a)
+    fwd = f.min_forward_step_m + 0.5 * (a[:, 0] + 1.0) * (f.max_forward_step_m - f.min_forward_step_m)
+    w = follower.world
+    p = np.repeat(np.asarray(pos_world_m, dtype=np.float64)[None], k_n, axis=0)
+    yaw = np.full(k_n, float(yaw_rad))
+    pts = []
+    for _ in range(horizon_steps):
+        yaw = yaw + a[:, 1] * f.max_yaw_step_rad
+        step = np.stack([fwd * np.cos(yaw), fwd * np.sin(yaw), a[:, 2] * f.max_climb_step_m], axis=1)
+        pts.append(np.stack([p + 0.5 * step, p + step], axis=1))   # (K, 2, 3)
+        p = p + step
+    if follower.table.m == 0:  # one scene for every step: one distance query for all the points
+        d = primitive_sdf(course.geometry, np.concatenate(pts).reshape(-1, 3)).min(axis=1)
+        return d.reshape(horizon_steps, k_n, 2).min(axis=(0, 2)), p
+    s_m, dirs = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
+    count = int(w.action_count[follower.i])
+    best = np.full(k_n, np.inf)
+    for k, step_pts in enumerate(pts):  # the movers' state after action count + k, as the follower predicts it
+        s_m, dirs = advance_movers(follower.table, s_m, dirs, count + k, w.cfg.mover_every_n_actions)
+        d = primitive_sdf(course.geometry, step_pts.reshape(-1, 3), mover_offsets_m(follower.table, s_m))
+        best = np.minimum(best, d.min(axis=1).reshape(k_n, 2).min(axis=1))
+    return best, p
+
+
 def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
                             action: np.ndarray, horizon_steps: int) -> float:
-    """Least distance (m) from the drone centre to any surface (floors included) if ``action`` (clipped to [-1, 1]) is
-    held for ``horizon_steps`` actions from the pose, each action an ideal step (yaw, then forward and climb),
-    sampled at the half and the end of each step; movers advance on their schedule (privileged state)."""
-    f, course = follower.flight, follower.course
-    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    fwd = f.min_forward_step_m + 0.5 * (a[0] + 1.0) * (f.max_forward_step_m - f.min_forward_step_m)
-    w = follower.world
-    movers = follower.table.m > 0
-    if movers:
-        s_m, d = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
-        count = int(w.action_count[follower.i])
-    p, yaw, pts = np.asarray(pos_world_m, dtype=np.float64).copy(), float(yaw_rad), []
-    for _ in range(horizon_steps):
-        yaw += a[1] * f.max_yaw_step_rad
-        step = np.array([fwd * np.cos(yaw), fwd * np.sin(yaw), a[2] * f.max_climb_step_m])
-        pts.append(np.stack([p + 0.5 * step, p + step]))
-        p = p + step
-    if not movers:  # one scene for every step: one distance query for all the points
-        return float(primitive_sdf(course.geometry, np.concatenate(pts)).min())
-    best = np.inf
-    for k, step_pts in enumerate(pts):  # the movers' state after action count + k, as the follower predicts it
-        s_m, d = advance_movers(follower.table, s_m, d, count + k, w.cfg.mover_every_n_actions)
-        best = min(best, float(primitive_sdf(course.geometry, step_pts, mover_offsets_m(follower.table, s_m)).min()))
-    return best
+    """Least distance (m) from the drone centre to any surface if ``action`` is held for ``horizon_steps``
+    actions from the pose (:func:`held_actions_clearance_m` for one action)."""
+    return float(held_actions_clearance_m(follower, pos_world_m, yaw_rad, action, horizon_steps)[0][0])
+
+
+def candidate_actions(levels: int = 5) -> np.ndarray:
+    """(levels^3, 3) float64: a grid of ``levels`` evenly spaced values in [-1, 1] per action dimension
+    (gas, rotation, elevation), the nearest-safe teacher's candidates."""
+    if levels < 2:
+        raise ValueError(f"candidate_actions: levels must be >= 2, got {levels}")
+    v = np.linspace(-1.0, 1.0, levels)
+    return np.stack(np.meshgrid(v, v, v, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def nearest_safe_action(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
+                        student_action: np.ndarray, candidates: np.ndarray, horizon_steps: int, margin_m: float,
+                        progress_share: float = 0.5, route_action: np.ndarray | None = None) -> np.ndarray:
+    """The candidate action nearest (Euclidean, clipped actions) to the student's that is safe and makes progress.
+
+    Safe: held for ``horizon_steps`` actions it stays ``margin_m`` clear of every surface
+    (:func:`held_actions_clearance_m`). Progress: the gain of route arc length (``follower.follower.route``)
+    at the hold's end; a candidate must make at least ``progress_share`` of the best safe candidate's gain.
+    Arc length does not depend on which opening of a wall, or which side of a tree, a path takes, so the label
+    keeps the student's own choice and only corrects it out of the collision. The candidates are ``candidates``
+    (K, 3) plus the student's own action and the route follower's; with no safe candidate, the one with the
+    most clearance. ``route_action``: the route follower's action at the pose, if already known.
+    """
+    student = np.clip(np.asarray(student_action, dtype=np.float64), -1.0, 1.0)
+    if route_action is None:
+        route_action = follower.act_pose(np.asarray(pos_world_m, dtype=np.float64), yaw_rad)
+    route_action = np.clip(np.asarray(route_action, dtype=np.float64), -1.0, 1.0)
+    cand = np.concatenate([candidates, student[None], route_action[None]])
+    clear, end = held_actions_clearance_m(follower, pos_world_m, yaw_rad, cand, horizon_steps)
+    safe = clear >= margin_m
+    if not safe.any():
+        return cand[int(np.argmax(clear))].astype(np.float32)
+    route = follower.follower.route
+    gain = route.project(end) - float(route.project(np.asarray(pos_world_m, dtype=np.float64)))
+    best_gain = float(gain[safe].max())
+    ok = safe & (gain >= progress_share * best_gain) if best_gain > 0 else safe
+    dist = np.sum((cand - student) ** 2, axis=1)
+    dist[~ok] = np.inf
+    return cand[int(np.argmin(dist))].astype(np.float32)
+
+
+LABELS = ("route", "nearest_safe")
+"""What a teacher's label is: the route follower's action, or (where the policy's action is unsafe) the
+nearest safe candidate that makes progress (:func:`nearest_safe_action`)."""
 
 
 class RouteTeacher:
@@ -77,8 +143,14 @@ class RouteTeacher:
     """
 
     def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 3,
-                 margin_m: float | None = None) -> None:
-        """``margin_m`` None: the env's own onboard collision distance (``EnvConfig.detector.threshold_m``)."""
+                 margin_m: float | None = None, label: str = "route") -> None:
+        """``margin_m`` None: the env's own onboard collision distance (``EnvConfig.detector.threshold_m``).
+        ``label``: one of :data:`LABELS`; ``"nearest_safe"`` needs ``only_when_unsafe``."""
+        if label not in LABELS:
+            raise ValueError(f"RouteTeacher: label must be one of {LABELS}, got {label!r}")
+        if label == "nearest_safe" and not only_when_unsafe:
+            raise ValueError("RouteTeacher(label='nearest_safe') corrects unsafe actions only: it needs "
+                             "only_when_unsafe=True")
         task = getattr(envs, "task", None)
         if task is None or not hasattr(task, "world"):
             raise ValueError(f"RouteTeacher needs a native scannav vector env (ScanNavVectorEnv or "
@@ -91,6 +163,8 @@ class RouteTeacher:
         self.envs, self.num_envs = envs, int(envs.num_envs)
         self.only_when_unsafe, self.horizon_steps, self.margin_m = bool(only_when_unsafe), int(horizon_steps), float(margin_m)
         self.flight = envs.cfg.world.flight
+        self.label = label
+        self._candidates = candidate_actions() if label == "nearest_safe" else None
         self._multi = hasattr(task, "tasks")
         # Keyed by the sub-task object itself (weakly): a freed task's id may be reused by a new course's.
         self._followers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -125,4 +199,7 @@ class RouteTeacher:
             if self.only_when_unsafe:
                 clear = held_action_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps)
                 weight[i] = float(clear < self.margin_m)
+                if self.label == "nearest_safe" and weight[i] > 0:
+                    out[i] = nearest_safe_action(f, p, float(yaw[i]), student_actions[i], self._candidates,
+                                                 self.horizon_steps, self.margin_m, route_action=out[i])
         return out, weight

@@ -112,7 +112,8 @@ class Trainer:
         if config.ppo.imitation_coef > 0:
             from .teacher import RouteTeacher
 
-            teacher = RouteTeacher(envs, only_when_unsafe=config.ppo.imitation_only_unsafe)  # clear error: bad env
+            teacher = RouteTeacher(envs, only_when_unsafe=config.ppo.imitation_only_unsafe,
+                                   label=config.ppo.imitation_label)  # clear error: bad env
         self.collector = collector if collector is not None else RolloutCollector(
             envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward, teacher=teacher)
         self._needs_reset_seed: int | None = int(self.rng.integers(2**31 - 1))

@@ -72,6 +72,10 @@ def register(sub) -> None:
     t.add_argument("--imitate-when", choices=("always", "unsafe"), default=None,
                    help="always (default): every label counts; unsafe: only where the policy's own action, held "
                         "for 3 actions, would come within the onboard collision distance (the teacher intervenes)")
+    t.add_argument("--imitate-label", choices=("route", "nearest-safe"), default=None,
+                   help="route (default): the route follower's action; nearest-safe: where the policy's action is "
+                        "unsafe, the safe action nearest to it that makes progress along the route (keeps the "
+                        "policy's own choice of opening; implies --imitate-when unsafe)")
     t.add_argument("--imitate-decay-steps", type=int, default=0, metavar="N",
                    help="let the --imitate weight fall linearly to 0 over N env steps (default 0: constant)")
     t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
@@ -157,7 +161,9 @@ def build_train_config(args):
     ppo = PPOConfig(rollout_mode=args.rollout, horizon_steps=args.horizon, update_epochs=args.epochs,
                     num_minibatches=args.minibatches, learning_rate=args.lr, anneal_lr=args.anneal_lr,
                     imitation_coef=args.imitate, imitation_decay_steps=args.imitate_decay_steps,
-                    imitation_only_unsafe=args.imitate_when == "unsafe",
+                    imitation_only_unsafe=args.imitate_when == "unsafe" or (
+                        args.imitate_when is None and args.imitate_label == "nearest-safe"),
+                    imitation_label=(args.imitate_label or "route").replace("-", "_"),
                     gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
@@ -272,9 +278,9 @@ def cmd_train(args) -> int:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         if args.anneal_lr:
             raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
-        if args.imitate or args.imitate_decay_steps or args.imitate_when:
-            raise ValueError("--imitate, --imitate-when and --imitate-decay-steps belong to a fresh run; --resume "
-                             "keeps the run's own")
+        if args.imitate or args.imitate_decay_steps or args.imitate_when or args.imitate_label:
+            raise ValueError("--imitate, --imitate-when, --imitate-label and --imitate-decay-steps belong to a fresh "
+                             "run; --resume keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
@@ -282,8 +288,11 @@ def cmd_train(args) -> int:
         if args.imitate and args.backend == "ray":
             raise ValueError("--imitate needs --backend local: the teacher reads the vector env's poses in the "
                              "learner's process, and Ray's rollout workers do not label their rollouts")
-        if (args.imitate_decay_steps or args.imitate_when) and not args.imitate:
-            raise ValueError("--imitate-decay-steps and --imitate-when need --imitate C with C > 0")
+        if (args.imitate_decay_steps or args.imitate_when or args.imitate_label) and not args.imitate:
+            raise ValueError("--imitate-decay-steps, --imitate-when and --imitate-label need --imitate C with C > 0")
+        if args.imitate_label == "nearest-safe" and args.imitate_when == "always":
+            raise ValueError("--imitate-label nearest-safe corrects unsafe actions only: it cannot be combined "
+                             "with --imitate-when always")
         if getattr(args, "mix_mirror_prob", None) is not None and args.course != "procgen":
             raise ValueError("--mix-mirror-prob needs --course procgen (it mirrors the --mix courses)")
         if getattr(args, "hall_prob", None) is not None and args.course != "procgen":
