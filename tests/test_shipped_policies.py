@@ -52,7 +52,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
-               "general": [("procgen", 40, 0.3), ("static", 20, 0.1)],
+               "general": [("procgen", 40, 0.25), ("static", 20, 0.4)],
                "navigator": [("procgen", 40, 0.5), ("static", 20, 0.7)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
@@ -72,12 +72,11 @@ General and navigator are snapshots of runs still training (issues 14 and 17 sta
 far off), and their bars are regression bars, not the issues' targets: an untrained or broken policy scores
 0 on every row. Measured on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
 MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10.
-General (general-m2 checkpoint 400, shipped 2026-12-21) on test courses 5 / 7 / 6 / 4 (22/40), other
-kernels 5 / 4 / 7 / 5 (21/40): the bar of 12/40 fails for a policy at 50 % with a binomial probability of
-about 0.3 %; on static (seeds 0-19) 6 / 4 (10/20), other kernels 0 / 4 (4/20): it no longer learns static's
-turns by heart (it trained on static mirrored too), so static is a volatile row, and the bar is 2/20, which
-fails at the pooled 35 % with a probability of about 0.2 %; dynamic 0/20 with both (no row: issue 14 asks
-for 8 of 10).
+General (general-ns1 checkpoint 200, shipped 2026-12-21, fifth session) on test courses 5 / 7 / 5 / 3
+(20/40), other kernels 2 / 5 / 5 / 4 (16/40): the bar of 10/40 fails at the pooled 45 % with a binomial
+probability of about 0.3 %; on static (seeds 0-19) 6 / 7 (13/20), other kernels 8 / 7 (15/20): the bar of
+8/20 fails at the pooled 70 % with a probability of about 0.1 %; dynamic 0/20 with both (no row: issue 14
+asks for 8 of 10).
 Navigator (navigator-t2 checkpoint 60, shipped 2026-12-21) on test courses 8 / 8 / 7 / 6 (29/40), other
 kernels the same: the bar of 20/40 fails for a policy at 72.5 % with a binomial probability of about 0.07 %.
 Navigator on static (seeds 0-19) 10 / 9 (19/20) with both kernel sets (92 % on 50 validation episodes): the
