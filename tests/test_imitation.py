@@ -385,3 +385,29 @@ def test_nearest_safe_needs_unsafe_mode():
         PPOConfig(imitation_coef=1.0, imitation_label="nearest_safe")
     with pytest.raises(ValueError, match="imitation_label must be"):
         PPOConfig(imitation_label="safe")
+
+
+def test_clearance_cutoff_leaves_out_only_what_cannot_matter():
+    """With ``cutoff_m`` the far static primitives are left out: on generated courses (movers included) every
+    clearance below the cutoff equals the full query's bit for bit, and every other one stays at or above it."""
+    from scannav.agent.teacher import candidate_actions, held_actions_clearance_m
+    from scannav.world.procgen import generate_course
+    from scannav.world.world import WorldBatch
+
+    rng, grid, below, above = np.random.default_rng(5), candidate_actions(), 0, 0
+    for seed in range(6):
+        course = generate_course(seed, 0.8)
+        f = MoverAwareFollower(course, WorldBatch(course, WorldConfig(), 1), FLIGHT)
+        for s in rng.uniform(0.0, 1.0, 8) * (len(course.route_m) - 1):
+            k = int(s)
+            pos = course.route_m[k] + (s - k) * (course.route_m[min(k + 1, len(course.route_m) - 1)] - course.route_m[k])
+            pos = pos + rng.normal(0.0, 0.3, 3)
+            yaw = float(rng.uniform(-np.pi, np.pi))
+            full, end_full = held_actions_clearance_m(f, pos, yaw, grid, 3)
+            cut, end_cut = held_actions_clearance_m(f, pos, yaw, grid, 3, cutoff_m=0.45)
+            np.testing.assert_array_equal(end_cut, end_full)
+            lo = full < 0.45
+            np.testing.assert_array_equal(cut[lo], full[lo])
+            assert np.all(cut[~lo] >= 0.45)
+            below, above = below + int(lo.sum()), above + int((~lo).sum())
+    assert below > 100 and above > 100, (below, above)

@@ -46,20 +46,34 @@ from ..world.motion import advance_movers, mover_offsets_m
 
 
 def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
-                             actions: np.ndarray, horizon_steps: int) -> tuple[np.ndarray, np.ndarray]:
+                             actions: np.ndarray, horizon_steps: int, cutoff_m: float | None = None
+                             ) -> tuple[np.ndarray, np.ndarray]:
     """(clearance (K,) m, end position (K, 3) world m) of each of K ``actions`` (K, 3), each clipped to [-1, 1]
     and held for ``horizon_steps`` actions from the pose.
 
     Each action is an ideal step (yaw, then forward and climb), sampled at the half and the end of each step;
     the clearance is the least distance from the drone centre to any surface (floors included) over those
     samples, with moving walls and nets advanced on their schedule (privileged state).
+
+    ``cutoff_m``: only the clearances below it are needed (a safety test against a margin): each is then exact
+    where it is below ``cutoff_m`` and some value >= ``cutoff_m`` (possibly inf) elsewhere. The distance to a
+    primitive is 1-Lipschitz and no sample lies farther than ``horizon_steps`` full steps from the pose, so a
+    static primitive farther than that reach plus ``cutoff_m`` from the pose cannot bring a sample below the
+    cutoff and is left out of the queries (on generated courses nets alone are hundreds of strand boxes).
     """
     f, course = follower.flight, follower.course
     a = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, 3), -1.0, 1.0)
     k_n = len(a)
     fwd = f.min_forward_step_m + 0.5 * (a[:, 0] + 1.0) * (f.max_forward_step_m - f.min_forward_step_m)
     w = follower.world
-    p = np.repeat(np.asarray(pos_world_m, dtype=np.float64)[None], k_n, axis=0)
+    p0 = np.asarray(pos_world_m, dtype=np.float64)
+    prims = None
+    if cutoff_m is not None:
+        reach_m = horizon_steps * float(np.hypot(max(f.max_forward_step_m, abs(f.min_forward_step_m)),
+                                                 f.max_climb_step_m))
+        near = primitive_sdf(course.geometry, p0[None])[0] <= reach_m + cutoff_m  # static primitives: exact
+        prims = np.flatnonzero(near | (course.geometry.mover >= 0))  # movers: always kept
+    p = np.repeat(p0[None], k_n, axis=0)
     yaw = np.full(k_n, float(yaw_rad))
     pts = []
     for _ in range(horizon_steps):
@@ -67,15 +81,17 @@ def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarr
         step = np.stack([fwd * np.cos(yaw), fwd * np.sin(yaw), a[:, 2] * f.max_climb_step_m], axis=1)
         pts.append(np.stack([p + 0.5 * step, p + step], axis=1))   # (K, 2, 3)
         p = p + step
+    if prims is not None and len(prims) == 0:  # nothing within reach
+        return np.full(k_n, np.inf), p
     if follower.table.m == 0:  # one scene for every step: one distance query for all the points
-        d = primitive_sdf(course.geometry, np.concatenate(pts).reshape(-1, 3)).min(axis=1)
+        d = primitive_sdf(course.geometry, np.concatenate(pts).reshape(-1, 3), prims=prims).min(axis=1)
         return d.reshape(horizon_steps, k_n, 2).min(axis=(0, 2)), p
     s_m, dirs = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
     count = int(w.action_count[follower.i])
     best = np.full(k_n, np.inf)
     for k, step_pts in enumerate(pts):  # the movers' state after action count + k, as the follower predicts it
         s_m, dirs = advance_movers(follower.table, s_m, dirs, count + k, w.cfg.mover_every_n_actions)
-        d = primitive_sdf(course.geometry, step_pts.reshape(-1, 3), mover_offsets_m(follower.table, s_m))
+        d = primitive_sdf(course.geometry, step_pts.reshape(-1, 3), mover_offsets_m(follower.table, s_m), prims)
         best = np.minimum(best, d.min(axis=1).reshape(k_n, 2).min(axis=1))
     return best, p
 
@@ -114,7 +130,7 @@ def nearest_safe_action(follower: MoverAwareFollower, pos_world_m: np.ndarray, y
         route_action = follower.act_pose(np.asarray(pos_world_m, dtype=np.float64), yaw_rad)
     route_action = np.clip(np.asarray(route_action, dtype=np.float64), -1.0, 1.0)
     cand = np.concatenate([candidates, student[None], route_action[None]])
-    clear, end = held_actions_clearance_m(follower, pos_world_m, yaw_rad, cand, horizon_steps)
+    clear, end = held_actions_clearance_m(follower, pos_world_m, yaw_rad, cand, horizon_steps, cutoff_m=margin_m)
     safe = clear >= margin_m
     if not safe.any():
         return cand[int(np.argmax(clear))].astype(np.float32)
@@ -197,7 +213,8 @@ class RouteTeacher:
             p = pos[i].copy()
             out[i] = f.act_pose(p, float(yaw[i]))
             if self.only_when_unsafe:
-                clear = held_action_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps)
+                clear = held_actions_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps,
+                                                 cutoff_m=self.margin_m)[0][0]
                 weight[i] = float(clear < self.margin_m)
                 if self.label == "nearest_safe" and weight[i] > 0:
                     out[i] = nearest_safe_action(f, p, float(yaw[i]), student_actions[i], self._candidates,
