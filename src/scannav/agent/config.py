@@ -26,6 +26,9 @@ from typing import Any, Mapping
 from ..configio import config_from_dict, config_to_dict
 
 ROLLOUT_MODES = ("horizon", "episode")
+IMITATION_LABELS = ("route", "nearest_safe")
+"""``PPOConfig.imitation_label`` values: the route follower's action, or (where the policy's action is unsafe)
+the nearest safe candidate that makes progress (:func:`scannav.agent.teacher.nearest_safe_action`)."""
 DEVICES = ("cpu", "cuda", "auto")
 AMP_MODES = ("off", "bf16", "fp16")
 REWARD_TERMS = ("collision", "area", "goal", "motivation")
@@ -135,8 +138,8 @@ class PPOConfig:
         for name in ("vf_coef", "ent_coef", "imitation_coef", "imitation_decay_steps"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"PPOConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if self.imitation_label not in ("route", "nearest_safe"):
-            raise ValueError(f"PPOConfig.imitation_label must be 'route' or 'nearest_safe', got "
+        if self.imitation_label not in IMITATION_LABELS:
+            raise ValueError(f"PPOConfig.imitation_label must be one of {IMITATION_LABELS}, got "
                              f"{self.imitation_label!r}")
         if self.imitation_label == "nearest_safe" and not self.imitation_only_unsafe:
             raise ValueError("PPOConfig.imitation_label 'nearest_safe' corrects unsafe actions only: it needs "

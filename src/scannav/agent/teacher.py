@@ -41,6 +41,7 @@ import weakref
 import numpy as np
 
 from ..eval.scripted import MoverAwareFollower
+from .config import IMITATION_LABELS
 from ..world.distance import primitive_sdf
 from ..world.motion import advance_movers, mover_offsets_m
 
@@ -97,10 +98,10 @@ def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarr
 
 
 def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
-                            action: np.ndarray, horizon_steps: int) -> float:
+                            action: np.ndarray, horizon_steps: int, cutoff_m: float | None = None) -> float:
     """Least distance (m) from the drone centre to any surface if ``action`` is held for ``horizon_steps``
-    actions from the pose (:func:`held_actions_clearance_m` for one action)."""
-    return float(held_actions_clearance_m(follower, pos_world_m, yaw_rad, action, horizon_steps)[0][0])
+    actions from the pose (:func:`held_actions_clearance_m` for one action, ``cutoff_m`` as there)."""
+    return float(held_actions_clearance_m(follower, pos_world_m, yaw_rad, action, horizon_steps, cutoff_m)[0][0])
 
 
 def candidate_actions(levels: int = 5) -> np.ndarray:
@@ -143,11 +144,6 @@ def nearest_safe_action(follower: MoverAwareFollower, pos_world_m: np.ndarray, y
     return cand[int(np.argmin(dist))].astype(np.float32)
 
 
-LABELS = ("route", "nearest_safe")
-"""What a teacher's label is: the route follower's action, or (where the policy's action is unsafe) the
-nearest safe candidate that makes progress (:func:`nearest_safe_action`)."""
-
-
 class RouteTeacher:
     """``teacher(student_actions)`` → (labels, weights): each sub-env's route-follower action (gas, rotation,
     elevation) now, (N, 3) float32, and its weight in the imitation loss, (N,) float32.
@@ -161,9 +157,10 @@ class RouteTeacher:
     def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 3,
                  margin_m: float | None = None, label: str = "route") -> None:
         """``margin_m`` None: the env's own onboard collision distance (``EnvConfig.detector.threshold_m``).
-        ``label``: one of :data:`LABELS`; ``"nearest_safe"`` needs ``only_when_unsafe``."""
-        if label not in LABELS:
-            raise ValueError(f"RouteTeacher: label must be one of {LABELS}, got {label!r}")
+        ``label``: one of :data:`scannav.agent.config.IMITATION_LABELS`; ``"nearest_safe"`` needs
+        ``only_when_unsafe``."""
+        if label not in IMITATION_LABELS:
+            raise ValueError(f"RouteTeacher: label must be one of {IMITATION_LABELS}, got {label!r}")
         if label == "nearest_safe" and not only_when_unsafe:
             raise ValueError("RouteTeacher(label='nearest_safe') corrects unsafe actions only: it needs "
                              "only_when_unsafe=True")
@@ -213,8 +210,8 @@ class RouteTeacher:
             p = pos[i].copy()
             out[i] = f.act_pose(p, float(yaw[i]))
             if self.only_when_unsafe:
-                clear = held_actions_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps,
-                                                 cutoff_m=self.margin_m)[0][0]
+                clear = held_action_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps,
+                                                cutoff_m=self.margin_m)
                 weight[i] = float(clear < self.margin_m)
                 if self.label == "nearest_safe" and weight[i] > 0:
                     out[i] = nearest_safe_action(f, p, float(yaw[i]), student_actions[i], self._candidates,
