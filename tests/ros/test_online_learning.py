@@ -313,9 +313,11 @@ def test_cli_learns_on_the_sim_without_blocking_the_control_loop(sim, roscore, r
     poses = recorder(Topics(mav=MAV).resolve("command_pose"), PoseStamped)
     diags = recorder(Topics(mav=MAV).resolve("diagnostics"), DiagnosticArray)
     log_path = tmp_path / "node.log"
+    # 32 epochs make each update last about 2 s here (AMD EPYC) and about 1.5 s on the fastest CI machine seen
+    # (8 epochs took 0.36 s there, under the 3-period floor below), so a blocking update would show as a gap.
     cmd = ros_helpers.python_module_cmd(
         "scannav", "ros", "node", "--policy", str(src), "--mav", MAV, "--rate", str(RATE_HZ), "--course", "tiny",
-        "--learn", "--learn-run-dir", str(out), "--learn-horizon", "32", "--learn-epochs", "8",
+        "--learn", "--learn-run-dir", str(out), "--learn-horizon", "32", "--learn-epochs", "32",
         "--checkpoint-every", "1")
     with open(log_path, "wb") as log:
         proc = subprocess.Popen(cmd, env=roscore.env, cwd=ros_helpers.repo, stdout=log, stderr=subprocess.STDOUT,
