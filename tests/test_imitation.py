@@ -210,9 +210,17 @@ def test_cli_flags_reach_the_run_and_bad_uses_are_refused(tmp_path, capsys):
                  "--name", "ns", "--runs-dir", rd, "--no-progress"]) == 0
     ppo_ns = runs.read_run_config(tmp_path / "ns")["train"]["ppo"]
     assert ppo_ns["imitation_label"] == "nearest_safe" and ppo_ns["imitation_only_unsafe"]
+    assert ppo_ns["imitation_stall_gain_m"] == 0.0
+    assert main(["train", *ARGS, "--total-steps", "128", "--imitate", "2", "--imitate-label", "nearest-safe",
+                 "--imitate-stall", "0.3", "--name", "st", "--runs-dir", rd, "--no-progress"]) == 0
+    assert runs.read_run_config(tmp_path / "st")["train"]["ppo"]["imitation_stall_gain_m"] == 0.3
     before = sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir())
     for argv, msg in (
-        (["--resume", "--imitate", "1.0", "--name", "r"], "--imitate, --imitate-when, --imitate-label and"),
+        (["--resume", "--imitate", "1.0", "--name", "r"], "--imitate, --imitate-when, --imitate-label,"),
+        (["--resume", "--imitate-stall", "0.3", "--name", "r"], "belong to a fresh run"),
+        ([*ARGS, "--imitate", "1", "--imitate-stall", "0.3", "--name", "n7"], "--imitate-stall needs --imitate-label"),
+        ([*ARGS, "--imitate", "1", "--imitate-label", "nearest-safe", "--imitate-stall", "-0.1", "--name", "n8"],
+         "--imitate-stall must be >= 0"),
         (["--resume", "--imitate-label", "nearest-safe", "--name", "r"], "belong to a fresh run"),
         ([*ARGS, "--imitate", "-1", "--name", "n1"], "imitation_coef must be >= 0"),
         ([*ARGS, "--imitate-decay-steps", "100", "--name", "n2"], "and --imitate-label need --imitate C"),
@@ -225,7 +233,7 @@ def test_cli_flags_reach_the_run_and_bad_uses_are_refused(tmp_path, capsys):
         assert main(["train", *argv, "--total-steps", "128", "--runs-dir", rd, "--no-progress"]) == 2, argv
         assert msg in capsys.readouterr().err, argv
     assert sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir()) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ns", "r"]  # the refused runs wrote no folder
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ns", "r", "st"]  # the refused runs wrote no folder
 
 
 def _corridor_follower():
@@ -373,6 +381,57 @@ def test_nearest_safe_teacher_on_generated_courses():
         envs.step(a)
     assert checked >= 10, checked
     assert np.mean(d_ns) < 0.85 * np.mean(d_route), (np.mean(d_ns), np.mean(d_route))
+
+
+def test_stalled_policy_is_labelled_only_where_the_way_on_is_open():
+    """Hovering (gas -1) in the corridor's middle at (2, 0, 1.5) heading +x is safe (1.5 m clear) but gains no
+    route: with stall_gain_m = 0.3 the label counts, and it gains at least half of full gas's 3 x 0.6 = 1.8 m (the
+    best) and at least 2 x 0.3 m. Full gas there is neither unsafe nor stalled. With stall_gain_m = 1.0 no action
+    gains the 2 m asked for, so the hover stays PPO's choice; facing the wall 0.6 m away every safe action is a
+    turn or a hover that gains nothing, so there is no label either."""
+    from scannav.agent.teacher import STALL_FACTOR, held_actions_clearance_m, route_gain_m
+
+    envs = ScanNavVectorEnv("corridor", num_envs=3, config=EnvConfig(obs_mode="depth"))
+    teacher = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe", stall_gain_m=0.3)
+    plain = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe")
+    envs.reset(seed=0)
+    pos = np.array([[2.0, 0.0, 1.5], [2.0, 0.0, 1.5], [2.0, 0.9, 1.5]])
+    envs.task.world.pos_world_m[:] = pos
+    envs.task.world.yaw_rad[:] = [0.0, 0.0, np.pi / 2]
+    hover, full = [-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]
+    student = np.array([hover, full, hover], dtype=np.float32)
+    labels, w = teacher(student)
+    assert w.tolist() == [1.0, 0.0, 0.0]
+    assert plain(student)[1].tolist() == [0.0, 0.0, 0.0]  # without the stall test: never unsafe here
+    f = teacher._follower(envs.task, 0)
+    clear, end = held_actions_clearance_m(f, pos[0], 0.0, labels[0], 3)
+    gain = float(route_gain_m(f, pos[0], end)[0])
+    assert clear[0] >= 0.45 and labels[0][0] > -1.0
+    assert gain >= 0.5 * 1.8 - 1e-9 and gain >= STALL_FACTOR * 0.3
+    assert teacher.take_counts() == {"labels": 3, "unsafe": 0, "stalled": 1}
+    assert teacher.counts == {"labels": 0, "unsafe": 0, "stalled": 0}
+    strict = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe", stall_gain_m=1.0)
+    assert strict(student)[1].tolist() == [0.0, 0.0, 0.0]
+    for bad, msg in ((dict(stall_gain_m=-0.1), "stall_gain_m must be >= 0"),
+                     (dict(stall_gain_m=0.3, label="route"), "needs label='nearest_safe'")):
+        with pytest.raises(ValueError, match=msg):
+            RouteTeacher(envs, only_when_unsafe=True, **{"label": "nearest_safe", **bad})
+    with pytest.raises(ValueError, match="imitation_stall_gain_m must be >= 0"):
+        PPOConfig(imitation_coef=1.0, imitation_only_unsafe=True, imitation_stall_gain_m=0.3)
+
+
+def test_trainer_logs_the_teachers_shares(tmp_path):
+    """A short nearest-safe run with the stall test logs the share of labels that counted for each reason."""
+    from scannav.agent.config import TrainConfig
+
+    envs = ScanNavVectorEnv("tiny", num_envs=2, config=EnvConfig(obs_mode="depth"))
+    ppo = PPOConfig(horizon_steps=32, imitation_coef=1.0, imitation_only_unsafe=True, imitation_label="nearest_safe",
+                    imitation_stall_gain_m=0.3)
+    trainer, seen = Trainer(envs, TrainConfig(total_env_steps=64, network=SMALL, ppo=ppo, torch_threads=1)), []
+    trainer.train(num_updates=1, callback=seen.append)
+    metrics = seen[0]
+    assert 0.0 <= metrics["charts/teacher_unsafe_share"] <= 1.0
+    assert 0.0 < metrics["charts/teacher_stall_share"] <= 1.0  # an untrained policy hovers and wanders
 
 
 def test_nearest_safe_needs_unsafe_mode():

@@ -16,8 +16,9 @@ def test_teacher_cost_json():
     assert res.returncode == 0, res.stdout + res.stderr
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["benchmark"] == "teacher_cost" and out["quick"] and out["candidates"] == 125
-    for key in ("route_label_ms_per_call", "nearest_safe_label_ms_per_call", "query_full_ms", "query_cutoff_ms"):
+    for key in ("route_label_ms_per_call", "nearest_safe_label_ms_per_call", "stall_label_ms_per_call",
+                "query_full_ms", "query_cutoff_ms"):
         assert out[key] > 0, key
-    assert 0 < out["unsafe_share"] < 1
+    assert 0 < out["unsafe_share"] < 1 and 0 <= out["stall_share"] < 1
     # Where the teacher intervenes, the nearest-safe label stays nearer the flown action than the route's.
     assert out["nearest_safe_label_gap"] < out["route_label_gap"]

@@ -119,6 +119,11 @@ class PPOConfig:
     """The teacher's label: ``"route"``, the route follower's action; ``"nearest_safe"`` (needs
     ``imitation_only_unsafe``), the safe candidate action nearest the policy's own that makes progress along the
     route (:func:`scannav.agent.teacher.nearest_safe_action`)."""
+    imitation_stall_gain_m: float = 0.0
+    """With ``imitation_label="nearest_safe"``: also count a label where the policy's own action is safe but, held
+    for 3 actions, gains less than this route arc length (m) while the nearest-safe label gains at least twice
+    that (a hover or a turn back where the way on is open; ``RouteTeacher(stall_gain_m=)``); 0 (default): unsafe
+    actions only."""
 
     def __post_init__(self) -> None:
         if self.rollout_mode not in ROLLOUT_MODES:
@@ -144,6 +149,10 @@ class PPOConfig:
         if self.imitation_label == "nearest_safe" and not self.imitation_only_unsafe:
             raise ValueError("PPOConfig.imitation_label 'nearest_safe' corrects unsafe actions only: it needs "
                              "imitation_only_unsafe=True")
+        if not self.imitation_stall_gain_m >= 0 or (self.imitation_stall_gain_m > 0
+                                                     and self.imitation_label != "nearest_safe"):
+            raise ValueError(f"PPOConfig.imitation_stall_gain_m must be >= 0, and > 0 needs imitation_label "
+                             f"'nearest_safe'; got {self.imitation_stall_gain_m} with {self.imitation_label!r}")
 
 
 def cpu_has_native_bf16() -> bool:

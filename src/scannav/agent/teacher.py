@@ -32,6 +32,13 @@ the action nearest the policy's own that is safe over the same hold and gains at
 the best safe action gains (:func:`nearest_safe_action`): a minimal correction, as a safety filter's
 projection onto the safe set, that leaves the policy's choice of opening alone. Arc length along the route is the
 same through either opening, so the progress test does not pick one.
+
+**Stalled policies** (``stall_gain_m``, ``scannav train --imitate-stall M``). Nearest-safe labels cured crashes
+but the policy learned to hover instead: timeouts rose from 7% to 21% of the test courses at difficulty 0.5
+(reports/notes.md). With ``stall_gain_m`` > 0 a label also counts where the policy's own action is safe but,
+held, gains less than ``stall_gain_m`` of route arc length (a hover, a turn in place, a turn back into a dead end)
+while the nearest-safe action gains at least :data:`STALL_FACTOR` times that; in front of a closed mover gap no
+safe action gains, so no label asks the policy to go, and waiting stays PPO's to learn.
 """
 
 from __future__ import annotations
@@ -126,6 +133,24 @@ def nearest_safe_action(follower: MoverAwareFollower, pos_world_m: np.ndarray, y
     (K, 3) plus the student's own action and the route follower's; with no safe candidate, the one with the
     most clearance. ``route_action``: the route follower's action at the pose, if already known.
     """
+    return nearest_safe_choice(follower, pos_world_m, yaw_rad, student_action, candidates, horizon_steps,
+                               margin_m, progress_share, route_action)[0]
+
+
+def route_gain_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, end_world_m: np.ndarray) -> np.ndarray:
+    """(K,) route arc length (m) gained from ``pos_world_m`` to each hold's end ``end_world_m`` (K, 3):
+    the projection onto ``follower.follower.route`` at the end minus that at the start (negative: backwards)."""
+    route = follower.follower.route
+    return route.project(np.asarray(end_world_m, dtype=np.float64).reshape(-1, 3)) - float(
+        route.project(np.asarray(pos_world_m, dtype=np.float64)))
+
+
+def nearest_safe_choice(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
+                        student_action: np.ndarray, candidates: np.ndarray, horizon_steps: int, margin_m: float,
+                        progress_share: float = 0.5,
+                        route_action: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
+    """:func:`nearest_safe_action` with what it found: (the action (3,) float32, that action's held route gain
+    in m, whether any candidate was safe)."""
     student = np.clip(np.asarray(student_action, dtype=np.float64), -1.0, 1.0)
     if route_action is None:
         route_action = follower.act_pose(np.asarray(pos_world_m, dtype=np.float64), yaw_rad)
@@ -133,15 +158,21 @@ def nearest_safe_action(follower: MoverAwareFollower, pos_world_m: np.ndarray, y
     cand = np.concatenate([candidates, student[None], route_action[None]])
     clear, end = held_actions_clearance_m(follower, pos_world_m, yaw_rad, cand, horizon_steps, cutoff_m=margin_m)
     safe = clear >= margin_m
+    gain = route_gain_m(follower, pos_world_m, end)
     if not safe.any():
-        return cand[int(np.argmax(clear))].astype(np.float32)
-    route = follower.follower.route
-    gain = route.project(end) - float(route.project(np.asarray(pos_world_m, dtype=np.float64)))
+        i = int(np.argmax(clear))
+        return cand[i].astype(np.float32), float(gain[i]), False
     best_gain = float(gain[safe].max())
     ok = safe & (gain >= progress_share * best_gain) if best_gain > 0 else safe
     dist = np.sum((cand - student) ** 2, axis=1)
     dist[~ok] = np.inf
-    return cand[int(np.argmin(dist))].astype(np.float32)
+    i = int(np.argmin(dist))
+    return cand[i].astype(np.float32), float(gain[i]), True
+
+
+STALL_FACTOR = 2.0
+"""A stalled policy's label counts only if it gains at least this many times ``stall_gain_m`` of route arc length:
+the way on must be clearly open, not a hold that is barely better (a closed mover gap gives no label)."""
 
 
 class RouteTeacher:
@@ -155,15 +186,20 @@ class RouteTeacher:
     """
 
     def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 3,
-                 margin_m: float | None = None, label: str = "route") -> None:
+                 margin_m: float | None = None, label: str = "route", stall_gain_m: float = 0.0) -> None:
         """``margin_m`` None: the env's own onboard collision distance (``EnvConfig.detector.threshold_m``).
         ``label``: one of :data:`scannav.agent.config.IMITATION_LABELS`; ``"nearest_safe"`` needs
-        ``only_when_unsafe``."""
+        ``only_when_unsafe``. ``stall_gain_m`` > 0 (needs ``"nearest_safe"``): also label where the policy's
+        action is safe but, held for ``horizon_steps`` actions, gains less than ``stall_gain_m`` of route arc
+        length while the nearest-safe label gains at least twice that (:data:`STALL_FACTOR`)."""
         if label not in IMITATION_LABELS:
             raise ValueError(f"RouteTeacher: label must be one of {IMITATION_LABELS}, got {label!r}")
         if label == "nearest_safe" and not only_when_unsafe:
             raise ValueError("RouteTeacher(label='nearest_safe') corrects unsafe actions only: it needs "
                              "only_when_unsafe=True")
+        if not stall_gain_m >= 0 or (stall_gain_m > 0 and label != "nearest_safe"):
+            raise ValueError(f"RouteTeacher: stall_gain_m must be >= 0 and needs label='nearest_safe' when > 0, "
+                             f"got {stall_gain_m} with label={label!r}")
         task = getattr(envs, "task", None)
         if task is None or not hasattr(task, "world"):
             raise ValueError(f"RouteTeacher needs a native scannav vector env (ScanNavVectorEnv or "
@@ -177,7 +213,11 @@ class RouteTeacher:
         self.only_when_unsafe, self.horizon_steps, self.margin_m = bool(only_when_unsafe), int(horizon_steps), float(margin_m)
         self.flight = envs.cfg.world.flight
         self.label = label
+        self.stall_gain_m = float(stall_gain_m)
         self._candidates = candidate_actions() if label == "nearest_safe" else None
+        self.counts = {"labels": 0, "unsafe": 0, "stalled": 0}
+        """Labels judged, and those given weight 1 because the policy's action was unsafe or stalled, since
+        :meth:`take_counts` last ran."""
         self._multi = hasattr(task, "tasks")
         # Keyed by the sub-task object itself (weakly): a freed task's id may be reused by a new course's.
         self._followers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -210,10 +250,27 @@ class RouteTeacher:
             p = pos[i].copy()
             out[i] = f.act_pose(p, float(yaw[i]))
             if self.only_when_unsafe:
-                clear = held_action_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps,
-                                                cutoff_m=self.margin_m)
-                weight[i] = float(clear < self.margin_m)
-                if self.label == "nearest_safe" and weight[i] > 0:
-                    out[i] = nearest_safe_action(f, p, float(yaw[i]), student_actions[i], self._candidates,
-                                                 self.horizon_steps, self.margin_m, route_action=out[i])
+                clear, end = held_actions_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps,
+                                                      cutoff_m=self.margin_m)
+                unsafe = bool(clear[0] < self.margin_m)
+                weight[i] = float(unsafe)
+                self.counts["unsafe"] += int(unsafe)
+                if self.label != "nearest_safe":
+                    continue
+                stalled = (not unsafe and self.stall_gain_m > 0
+                           and float(route_gain_m(f, p, end)[0]) < self.stall_gain_m)
+                if unsafe or stalled:
+                    label, gain, any_safe = nearest_safe_choice(f, p, float(yaw[i]), student_actions[i],
+                                                                self._candidates, self.horizon_steps, self.margin_m,
+                                                                route_action=out[i])
+                    out[i] = label
+                    if stalled and any_safe and gain >= STALL_FACTOR * self.stall_gain_m:
+                        weight[i] = 1.0
+                        self.counts["stalled"] += 1
+        self.counts["labels"] += self.num_envs
         return out, weight
+
+    def take_counts(self) -> dict[str, int]:
+        """:attr:`counts` so far, and zero them (the trainer logs the shares once per update)."""
+        c, self.counts = self.counts, {k: 0 for k in self.counts}
+        return c

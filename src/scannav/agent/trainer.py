@@ -113,7 +113,8 @@ class Trainer:
             from .teacher import RouteTeacher
 
             teacher = RouteTeacher(envs, only_when_unsafe=config.ppo.imitation_only_unsafe,
-                                   label=config.ppo.imitation_label)  # clear error: bad env
+                                   label=config.ppo.imitation_label,
+                                   stall_gain_m=config.ppo.imitation_stall_gain_m)  # clear error: bad env
         self.collector = collector if collector is not None else RolloutCollector(
             envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward, teacher=teacher)
         self._needs_reset_seed: int | None = int(self.rng.integers(2**31 - 1))
@@ -330,6 +331,12 @@ class Trainer:
         if self.config.ppo.imitation_coef > 0:
             m["losses/imitation"] = s.imitation_loss
             m["charts/imitation_coef"] = s.imitation_coef
+            take = getattr(getattr(self.collector, "teacher", None), "take_counts", None)
+            if take is not None:  # shares of this update's labels that counted, and why
+                c = take()
+                if c["labels"]:
+                    m["charts/teacher_unsafe_share"] = c["unsafe"] / c["labels"]
+                    m["charts/teacher_stall_share"] = c["stalled"] / c["labels"]
         extra = getattr(self.collector, "metrics", None)  # e.g. the Ray backend's per-worker rates
         if extra is not None:
             m.update(extra())

@@ -76,6 +76,10 @@ def register(sub) -> None:
                    help="route (default): the route follower's action; nearest-safe: where the policy's action is "
                         "unsafe, the safe action nearest to it that makes progress along the route (keeps the "
                         "policy's own choice of opening; implies --imitate-when unsafe)")
+    t.add_argument("--imitate-stall", type=float, default=0.0, metavar="M",
+                   help="with --imitate-label nearest-safe: also label where the policy's action is safe but, held "
+                        "for 3 actions, gains less than M metres along the route while the nearest-safe action "
+                        "gains at least 2M (cures hovering where the way on is open; default 0: off)")
     t.add_argument("--imitate-decay-steps", type=int, default=0, metavar="N",
                    help="let the --imitate weight fall linearly to 0 over N env steps (default 0: constant)")
     t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
@@ -164,6 +168,7 @@ def build_train_config(args):
                     imitation_only_unsafe=args.imitate_when == "unsafe" or (
                         args.imitate_when is None and args.imitate_label == "nearest-safe"),
                     imitation_label=(args.imitate_label or "route").replace("-", "_"),
+                    imitation_stall_gain_m=args.imitate_stall,
                     gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
@@ -278,9 +283,9 @@ def cmd_train(args) -> int:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         if args.anneal_lr:
             raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
-        if args.imitate or args.imitate_decay_steps or args.imitate_when or args.imitate_label:
-            raise ValueError("--imitate, --imitate-when, --imitate-label and --imitate-decay-steps belong to a fresh "
-                             "run; --resume keeps the run's own")
+        if args.imitate or args.imitate_decay_steps or args.imitate_when or args.imitate_label or args.imitate_stall:
+            raise ValueError("--imitate, --imitate-when, --imitate-label, --imitate-stall and --imitate-decay-steps "
+                             "belong to a fresh run; --resume keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
@@ -290,6 +295,11 @@ def cmd_train(args) -> int:
                              "learner's process, and Ray's rollout workers do not label their rollouts")
         if (args.imitate_decay_steps or args.imitate_when or args.imitate_label) and not args.imitate:
             raise ValueError("--imitate-decay-steps, --imitate-when and --imitate-label need --imitate C with C > 0")
+        if args.imitate_stall < 0:
+            raise ValueError(f"--imitate-stall must be >= 0 metres, got {args.imitate_stall}")
+        if args.imitate_stall and args.imitate_label != "nearest-safe":
+            raise ValueError("--imitate-stall needs --imitate-label nearest-safe (a stalled policy's label is the "
+                             "nearest safe action that makes progress)")
         if args.imitate_label == "nearest-safe" and args.imitate_when == "always":
             raise ValueError("--imitate-label nearest-safe corrects unsafe actions only: it cannot be combined "
                              "with --imitate-when always")
