@@ -53,7 +53,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
                "general": [("procgen", 40, 0.25), ("static", 20, 0.4)],
-               "navigator": [("procgen", 40, 0.5), ("static", 20, 0.7)]}
+               "navigator": [("procgen", 40, 0.6), ("static", 20, 0.8), ("dynamic", 20, 0.05)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
 never trained on), one episode each.
@@ -77,10 +77,12 @@ General (general-ns1 checkpoint 200, shipped 2026-12-21, fifth session) on test 
 probability of about 0.3 %; on static (seeds 0-19) 6 / 7 (13/20), other kernels 8 / 7 (15/20): the bar of
 8/20 fails at the pooled 70 % with a probability of about 0.1 %; dynamic 0/20 with both (no row: issue 14
 asks for 8 of 10).
-Navigator (navigator-t2 checkpoint 60, shipped 2026-12-21) on test courses 8 / 8 / 7 / 6 (29/40), other
-kernels the same: the bar of 20/40 fails for a policy at 72.5 % with a binomial probability of about 0.07 %.
-Navigator on static (seeds 0-19) 10 / 9 (19/20) with both kernel sets (92 % on 50 validation episodes): the
-bar of 14/20 fails at 92 % with a probability of about 0.06 %. Dynamic 1/20 (both): no row."""
+Navigator (navigator-ns1 checkpoint 240, shipped 2026-12-21, sixth session) on test courses 10 / 9 / 7 / 8
+(34/40), other kernels the same: the bar of 24/40 fails for a policy at 80 % with a binomial probability of
+about 0.1 % (at the measured 85 % far less). On static (seeds 0-19) 10 / 10 (20/20) with both kernel sets (100 %
+on 50 validation episodes): the bar of 16/20 fails at 95 % with a probability of about 0.3 %. On dynamic 6 / 2
+(8/20) with both (18-22 % on 50 validation episodes): the bar of 1/20 fails at 20 % with a probability of about
+1 %, at the measured 40 % far less."""
 
 
 def _fly_row(pol, name, course, episodes):
