@@ -164,6 +164,11 @@ def test_validation_flies_the_documented_seeds(validated):
     assert res.success == {"procgen d=0.5": sum(ok) / 2, "procgen hall d=0.5": sum(hall_ok) / 2,
                            "static": sum(r.success for r in recs) / 2,
                            "tiny, mirrored": sum(r.success for r in mirrored) / 2}
+    # Each row's failure shares come from the same flights: ground-truth contact, and the step limit.
+    assert res.crashes["static"] == sum(r.crash for r in recs) / 2
+    assert res.timeouts["static"] == sum(r.truncated for r in recs) / 2
+    assert res.timeouts["tiny, mirrored"] == sum(r.truncated for r in mirrored) / 2
+    assert set(res.crashes) == set(res.timeouts) == set(res.success)
 
 
 def test_onnx_cannot_be_flown_as_pt():
@@ -189,7 +194,9 @@ def test_cli_prints_and_writes_the_same_json(tmp_path, capsys):
     assert doc["best"] == [str(GENERAL_ONNX)] and doc["generator_seed_base"] == 2_000_000
     steps = doc["candidates"][0]["steps"]
     assert list(steps) == ["procgen d=0.5", "static", "tiny, mirrored"] and all(len(v) == 1 and 0 < v[0] <= 60 for v in steps.values())
-    assert lines[0].startswith("general.onnx (onnx")
+    assert lines[0].startswith("general.onnx (onnx") and "timeouts" in lines[0]
+    cand = doc["candidates"][0]
+    assert list(cand["crashes"]) == list(cand["timeouts"]) == list(steps)
 
 
 def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):

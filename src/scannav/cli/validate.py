@@ -31,7 +31,8 @@ def _names(text: str) -> tuple[str, ...]:
 
 def _line(res) -> str:
     rows = "  ".join(f"{k} {100 * v:.1f}%" for k, v in res.success.items())
-    return f"{Path(res.path).name} ({res.flown_as}, {res.seconds:.0f} s): {rows}  mean {100 * res.mean:.1f}%"
+    return (f"{Path(res.path).name} ({res.flown_as}, {res.seconds:.0f} s): {rows}  mean {100 * res.mean:.1f}% "
+            f"(crashes {100 * res.mean_crash:.1f}%, timeouts {100 * res.mean_timeout:.1f}%)")
 
 
 def cmd_validate(args) -> int:

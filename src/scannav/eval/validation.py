@@ -137,6 +137,10 @@ class CandidateResult:
     """Row label -> episodes flown."""
     steps: dict[str, list[int]] = field(default_factory=dict)
     """Row label -> each episode's length in actions (a fingerprint of the flights)."""
+    crashes: dict[str, float] = field(default_factory=dict)
+    """Row label -> share of episodes that made ground-truth contact (or left the bounds)."""
+    timeouts: dict[str, float] = field(default_factory=dict)
+    """Row label -> share of episodes ended by the step limit (a hover, a loop or a dead end)."""
     contact_successes: int = 0
     """Successes that made ground-truth contact, over every row (must be 0)."""
     seconds: float = 0.0
@@ -147,9 +151,20 @@ class CandidateResult:
         """Unweighted mean of the rows' success rates: the ranking score."""
         return sum(self.success.values()) / len(self.success) if self.success else 0.0
 
+    @property
+    def mean_crash(self) -> float:
+        """Unweighted mean of the rows' crash shares (reported, not ranked on)."""
+        return sum(self.crashes.values()) / len(self.crashes) if self.crashes else 0.0
+
+    @property
+    def mean_timeout(self) -> float:
+        """Unweighted mean of the rows' timeout shares (reported, not ranked on)."""
+        return sum(self.timeouts.values()) / len(self.timeouts) if self.timeouts else 0.0
+
     def to_dict(self) -> dict:
         return {"path": self.path, "flown_as": self.flown_as, "success": dict(self.success),
                 "episodes": dict(self.episodes), "steps": {k: list(v) for k, v in self.steps.items()},
+                "crashes": dict(self.crashes), "timeouts": dict(self.timeouts),
                 "mean": self.mean, "contact_successes": self.contact_successes, "seconds": round(self.seconds, 1)}
 
 
@@ -201,6 +216,8 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
                 res.success[spec.label] = row.result.success_rate
                 res.episodes[spec.label] = row.result.episodes
                 res.steps[spec.label] = [e["steps"] for e in row.result.per_episode]
+                res.crashes[spec.label] = row.result.crash_rate
+                res.timeouts[spec.label] = row.result.timeout_rate
                 res.contact_successes += len(row.contact_successes)
             res.seconds = t_load + time.perf_counter() - t0
             out.append(res)
