@@ -38,7 +38,9 @@ but the policy learned to hover instead: timeouts rose from 7% to 21% of the tes
 (reports/notes.md). With ``stall_gain_m`` > 0 a label also counts where the policy's own action is safe but,
 held, gains less than ``stall_gain_m`` of route arc length (a hover, a turn in place, a turn back into a dead end)
 while the nearest-safe action gains at least :data:`STALL_FACTOR` times that; in front of a closed mover gap no
-safe action gains, so no label asks the policy to go, and waiting stays PPO's to learn.
+safe action gains, so no label asks the policy to go, and waiting stays PPO's to learn. Measured, it made both
+policies worse (reports/notes.md, "Stall labels": a goal-blind policy cannot see where the route turns, and the
+navigator was told to go where waiting was safer), so it is off by default and in no recipe.
 """
 
 from __future__ import annotations
