@@ -52,7 +52,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
-               "general": [("procgen", 40, 0.25), ("static", 20, 0.4)],
+               "general": [("procgen", 40, 0.3), ("static", 20, 0.4)],
                "navigator": [("procgen", 40, 0.6), ("static", 20, 0.8), ("dynamic", 20, 0.05)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
@@ -72,11 +72,11 @@ General and navigator are snapshots of runs still training (issues 14 and 17 sta
 far off), and their bars are regression bars, not the issues' targets: an untrained or broken policy scores
 0 on every row. Measured on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
 MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10.
-General (general-ns1 checkpoint 200, shipped 2026-12-21, fifth session) on test courses 5 / 7 / 5 / 3
-(20/40), other kernels 2 / 5 / 5 / 4 (16/40): the bar of 10/40 fails at the pooled 45 % with a binomial
-probability of about 0.3 %; on static (seeds 0-19) 6 / 7 (13/20), other kernels 8 / 7 (15/20): the bar of
-8/20 fails at the pooled 70 % with a probability of about 0.1 %; dynamic 0/20 with both (no row: issue 14
-asks for 8 of 10).
+General (general-ns3 checkpoint 45, shipped 2026-12-21, sixth session) on test courses 7 / 7 / 4 / 6
+(24/40), other kernels the same: the bar of 12/40 fails for a policy at 50 % with a binomial probability of
+about 0.3 % (59-61 % on 100 validation courses); on static (seeds 0-19) 9 / 8 (17/20) with both kernel sets
+(68-80 % on 50 validation episodes): the bar of 8/20 fails at 68 % with a probability of about 0.2 %; dynamic
+0/20 with both (no row: issue 14 asks for 8 of 10).
 Navigator (navigator-ns1 checkpoint 240, shipped 2026-12-21, sixth session) on test courses 10 / 9 / 7 / 8
 (34/40), other kernels the same: the bar of 24/40 fails for a policy at 80 % with a binomial probability of
 about 0.1 % (at the measured 85 % far less). On static (seeds 0-19) 10 / 10 (20/20) with both kernel sets (100 %
