@@ -53,7 +53,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
                "general": [("procgen", 40, 0.3), ("static", 20, 0.4)],
-               "navigator": [("procgen", 40, 0.6), ("static", 20, 0.8), ("dynamic", 20, 0.05)]}
+               "navigator": [("procgen", 40, 0.55), ("static", 20, 0.8), ("dynamic", 20, 0.05)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
 never trained on), one episode each.
@@ -77,12 +77,12 @@ General (general-ns3 checkpoint 45, shipped 2026-12-21, sixth session) on test c
 about 0.3 % (59-61 % on 100 validation courses); on static (seeds 0-19) 9 / 8 (17/20) with both kernel sets
 (68-80 % on 50 validation episodes): the bar of 8/20 fails at 68 % with a probability of about 0.2 %; dynamic
 0/20 with both (no row: issue 14 asks for 8 of 10).
-Navigator (navigator-ns1 checkpoint 240, shipped 2026-12-21, sixth session) on test courses 10 / 9 / 7 / 8
-(34/40), other kernels the same: the bar of 24/40 fails for a policy at 80 % with a binomial probability of
-about 0.1 % (at the measured 85 % far less). On static (seeds 0-19) 10 / 10 (20/20) with both kernel sets (100 %
-on 50 validation episodes): the bar of 16/20 fails at 95 % with a probability of about 0.3 %. On dynamic 6 / 2
-(8/20) with both (18-22 % on 50 validation episodes): the bar of 1/20 fails at 20 % with a probability of about
-1 %, at the measured 40 % far less."""
+Navigator (navigator-ns4 checkpoint 120, shipped 2026-12-21, sixth session) on test courses 9 / 9 / 7 / 6
+(31/40), other kernels the same: the bar of 22/40 fails for a policy at 75 % with a binomial probability of
+about 0.2 % (86-90 % on 100 validation courses). On static (seeds 0-19) 10 / 10 (20/20) with both kernel sets
+(100 % on 50 validation episodes): the bar of 16/20 fails at 95 % with a probability of about 0.3 %. On dynamic
+3 / 3 (6/20) with both (28 % noise off on 50 validation episodes): the bar of 1/20 fails at 28 % with a
+probability of about 0.1 %."""
 
 
 def _fly_row(pol, name, course, episodes):
