@@ -107,10 +107,10 @@ def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarr
 
 
 def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
-                            action: np.ndarray, horizon_steps: int, cutoff_m: float | None = None) -> float:
+                            action: np.ndarray, horizon_steps: int) -> float:
     """Least distance (m) from the drone centre to any surface if ``action`` is held for ``horizon_steps``
-    actions from the pose (:func:`held_actions_clearance_m` for one action, ``cutoff_m`` as there)."""
-    return float(held_actions_clearance_m(follower, pos_world_m, yaw_rad, action, horizon_steps, cutoff_m)[0][0])
+    actions from the pose (:func:`held_actions_clearance_m` for one action)."""
+    return float(held_actions_clearance_m(follower, pos_world_m, yaw_rad, action, horizon_steps)[0][0])
 
 
 def candidate_actions(levels: int = 5) -> np.ndarray:

@@ -123,6 +123,11 @@ def expand_candidates(paths: Sequence[str | Path]) -> list[Path]:
     return out
 
 
+def _row_mean(rows: dict[str, float]) -> float:
+    """Unweighted mean over a candidate's rows (0 for none)."""
+    return sum(rows.values()) / len(rows) if rows else 0.0
+
+
 @dataclass
 class CandidateResult:
     """One candidate's validation: success per row, deterministic, from the course start."""
@@ -149,17 +154,17 @@ class CandidateResult:
     @property
     def mean(self) -> float:
         """Unweighted mean of the rows' success rates: the ranking score."""
-        return sum(self.success.values()) / len(self.success) if self.success else 0.0
+        return _row_mean(self.success)
 
     @property
     def mean_crash(self) -> float:
         """Unweighted mean of the rows' crash shares (reported, not ranked on)."""
-        return sum(self.crashes.values()) / len(self.crashes) if self.crashes else 0.0
+        return _row_mean(self.crashes)
 
     @property
     def mean_timeout(self) -> float:
         """Unweighted mean of the rows' timeout shares (reported, not ranked on)."""
-        return sum(self.timeouts.values()) / len(self.timeouts) if self.timeouts else 0.0
+        return _row_mean(self.timeouts)
 
     def to_dict(self) -> dict:
         return {"path": self.path, "flown_as": self.flown_as, "success": dict(self.success),
