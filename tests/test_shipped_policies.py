@@ -77,12 +77,13 @@ General (general-ns3 checkpoint 45, shipped 2026-12-21, sixth session) on test c
 about 0.3 % (59-61 % on 100 validation courses); on static (seeds 0-19) 9 / 8 (17/20) with both kernel sets
 (68-80 % on 50 validation episodes): the bar of 8/20 fails at 68 % with a probability of about 0.2 %; dynamic
 0/20 with both (no row: issue 14 asks for 8 of 10).
-Navigator (navigator-ns5 checkpoint 20, shipped 2026-12-21, sixth session) on test courses 9 / 9 / 9 / 7
-(34/40), other kernels the same: the bar of 22/40 fails for a policy at 75 % with a binomial probability of
-about 0.2 % (87-90 % on 100 validation courses; its predecessor, navigator-ns4's 120, flew 31/40). On static
-(seeds 0-19) 10 / 10 (20/20) with both kernel sets (100 % on 50 validation episodes): the bar of 16/20 fails at
-95 % with a probability of about 0.3 %. On dynamic 3 / 3 (6/20) with both (22-30 % on 50 validation
-episodes): the bar of 1/20 fails at 28 % with a probability of about 0.1 %."""
+Navigator (navigator-bb1 checkpoint 9, shipped 2026-12-21, seventh session) on test courses 10 / 9 / 7 / 5
+(31/40) as ONNX with both kernel sets, 32/40 as .pt: the bar of 22/40 fails for a policy at 75 % with a
+binomial probability of about 0.2 % (89 % at d=0.5 on 100 validation courses; its predecessors, navigator-ns5's
+20 and navigator-ns4's 120, flew 34/40 and 31/40). On static (seeds 0-19) 10 / 10 (20/20) with both kernel sets
+(100 % on 50 validation episodes): the bar of 16/20 fails at 95 % with a probability of about 0.3 %. On dynamic
+5 / 2 (7/20) as ONNX with both, 5/20 as .pt (24-26 % on 50 validation episodes): the bar of 1/20 fails at 24 %
+with a probability of about 0.4 %."""
 
 
 def _fly_row(pol, name, course, episodes):
