@@ -72,11 +72,12 @@ General and navigator are snapshots of runs still training (issues 14 and 17 sta
 far off), and their bars are regression bars, not the issues' targets: an untrained or broken policy scores
 0 on every row. Measured on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
 MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10.
-General (general-ns3 checkpoint 45, shipped 2026-12-21, sixth session) on test courses 7 / 7 / 4 / 6
-(24/40), other kernels the same: the bar of 12/40 fails for a policy at 50 % with a binomial probability of
-about 0.3 % (59-61 % on 100 validation courses); on static (seeds 0-19) 9 / 8 (17/20) with both kernel sets
-(68-80 % on 50 validation episodes): the bar of 8/20 fails at 68 % with a probability of about 0.2 %; dynamic
-0/20 with both (no row: issue 14 asks for 8 of 10).
+General (general-bb1 checkpoint 27, shipped 2026-12-21, seventh session) on test courses 6 / 7 / 4 / 7
+(24/40) as ONNX with both kernel sets and as .pt with the other kernels, 6 / 7 / 5 / 8 (26/40) as .pt with the
+default ones: the bar of 12/40 fails for a policy at 50 % with a binomial probability of about 0.3 % (62-65 % on
+100 validation courses); on static (seeds 0-19) 16/20 as ONNX, 15/20 and 17/20 as .pt (72-86 % on 50
+validation episodes): the bar of 8/20 fails at 68 % with a probability of about 0.2 %; dynamic 0/20 with all
+(no row: issue 14 asks for 8 of 10).
 Navigator (navigator-bb1 checkpoint 9, shipped 2026-12-21, seventh session) on test courses 10 / 9 / 7 / 5
 (31/40) as ONNX with both kernel sets, 32/40 as .pt: the bar of 22/40 fails for a policy at 75 % with a
 binomial probability of about 0.2 % (89 % at d=0.5 on 100 validation courses; its predecessors, navigator-ns5's
