@@ -55,6 +55,13 @@ class NetworkConfig:
     """Units of the single fully connected hidden layer (ReLU), paper §3: 256."""
     init_log_std: float = -0.5
     """Initial value of the learned, state-independent log standard deviation of the action noise."""
+    frame_delta: bool = False
+    """With a frame stack (``EnvConfig.frame_stack`` = k > 1; beyond the paper): each older frame enters the first
+    convolution as its difference from the newest frame (normalised units), not as itself. The first convolution is
+    linear, so the policies this can express are the same (export folds it back into raw-frame weights); what changes
+    is learning: Adam scales each weight's step by its own gradient's size, and a motion filter's gradient is the
+    small frame difference, so its filters learn at the rate of the others instead of at the ratio of the difference
+    to the frame (reports/notes.md, "Frame differences"). False: the older frames as they are."""
 
     def __post_init__(self) -> None:
         for name in ("conv1_channels", "conv1_kernel", "conv1_stride", "conv2_channels", "conv2_kernel",

@@ -27,7 +27,14 @@ Rules, per tensor of the new model:
   (``(C, 4, ...)``): the source's weights go to the current frame's channels
   (rgb 0:3, depth 3k; the env's channel layout, newest frame first) and the
   older frames' weights are zero, so the new policy starts acting exactly as
-  the source (it cannot yet see motion, and learns to); reported as ``stacked``;
+  the source (it cannot yet see motion, and learns to); reported as ``stacked``.
+  A ``NetworkConfig.frame_delta`` trunk reads its older frames as differences
+  from the newest, and zero weights on them act the same way;
+* the first convolution of a k-frame trunk from a k-frame source of the other
+  frame encoding (raw frames into ``frame_delta``, or back): converted exactly
+  (:func:`~scannav.agent.networks.swap_frame_delta_conv1`), so the new policy
+  acts as the source; reported as ``swapped``. The ``pre.frame_delta_marker``
+  buffer a delta network holds is kept from the target, or dropped from the source;
 * only in the new model (the goal's ``goal_scale`` buffer): kept as initialised;
   only in a goal-conditioned source that is narrowed (its ``goal_scale``): dropped;
 * anything else (a different trunk, other image keys): ``ValueError`` naming
@@ -44,29 +51,38 @@ import torch
 from .. import runs
 from ..env.frame_stack import FRAME_CHANNELS, SINGLE_FRAME_KEYS
 from ..env.goal import GOAL_DIM
+from .networks import swap_frame_delta_conv1
+
+DELTA_MARKER = "frame_delta_marker"
+"""The buffer a ``NetworkConfig.frame_delta`` network's preprocessor holds (``pre.frame_delta_marker``)."""
 
 BLIND_GOAL = (1.0, 0.0, 0.0, 1.0)
 """The normalised goal input (body-frame unit vector x, y, z, distance / clip) folded into a goal-blind
 trunk's ``fc.bias`` when it is narrowed from a goal-conditioned source: straight ahead, as far as the clip."""
 
 
-def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Tensor], where: str = "source"
+def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Tensor], where: str = "source",
+                     layout: tuple[tuple[str, ...], int] | None = None
                      ) -> tuple[dict[str, torch.Tensor], dict[str, list[str]]]:
     """The target state with the source's weights copied in by the rules above.
 
     Returns ``(new_state, report)`` with report keys ``copied``, ``widened``
     (fc layers whose image columns were copied), ``narrowed`` (fc layers whose goal columns were dropped),
     ``folded`` (their biases, which took in :data:`BLIND_GOAL`'s response), ``stacked`` (first convolutions
-    of a frame stack from a single-frame source), ``kept`` (target-only) and ``dropped`` (source-only goal
-    buffers).
+    of a frame stack from a single-frame source), ``swapped`` (first convolutions converted between raw frames
+    and frame differences), ``kept`` (target-only) and ``dropped`` (source-only goal buffers and frame-delta
+    markers).
+
+    ``layout``: the target's (image keys, frames per key), needed only to convert a first convolution between
+    the two frame encodings (ValueError if it is needed and not given).
     """
-    out, report = {}, {"copied": [], "widened": [], "narrowed": [], "folded": [], "stacked": [], "kept": [],
-                       "dropped": []}
+    out, report = {}, {"copied": [], "widened": [], "narrowed": [], "folded": [], "stacked": [], "swapped": [],
+                       "kept": [], "dropped": []}
     narrowed = _narrowed_layers(target, source)
     for name, t in target.items():
         s = source.get(name)
         if s is None:
-            if not name.endswith("goal_scale"):
+            if not name.endswith(("goal_scale", DELTA_MARKER)):
                 raise ValueError(f"--init-from {where}: it has no tensor {name!r} (shape {tuple(t.shape)}); "
                                  f"its networks differ from this run's")
             out[name] = t.clone()
@@ -79,6 +95,12 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
             fold = w_goal @ torch.tensor(BLIND_GOAL, dtype=torch.float64)
             out[name] = (s.detach().to(torch.float64) + fold).to(t.dtype)
             report["folded"].append(name)
+        elif name.endswith("trunk.conv1.weight") and s.shape == t.shape and _delta_differs(name, target, source):
+            if layout is None or layout[1] < 2:
+                raise ValueError(f"--init-from {where}: {name!r} reads its frames {_encoding(name, source)} there "
+                                 f"and {_encoding(name, target)} here; converting it needs the target's frame layout")
+            out[name] = swap_frame_delta_conv1(s.detach().to(t.dtype), tuple(layout[0]), int(layout[1]))
+            report["swapped"].append(name)
         elif s.shape == t.shape:
             out[name] = s.detach().to(t.dtype).clone()
             report["copied"].append(name)
@@ -95,12 +117,24 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
             raise ValueError(f"--init-from {where}: tensor {name!r} has shape {tuple(s.shape)} there and "
                              f"{tuple(t.shape)} here; its networks differ from this run's")
     unused = sorted(set(source) - set(target))
+    report["dropped"] += [n for n in unused if n.endswith(DELTA_MARKER)]  # a delta source into raw frames
+    unused = [n for n in unused if not n.endswith(DELTA_MARKER)]
     if narrowed:  # a goal-conditioned source narrowed to a goal-blind run: its goal buffers have no use here
-        report["dropped"] = [n for n in unused if n.endswith("goal_scale")]
+        report["dropped"] += [n for n in unused if n.endswith("goal_scale")]
         unused = [n for n in unused if n not in report["dropped"]]
     if unused:
         raise ValueError(f"--init-from {where}: tensors {unused[:4]} have no place in this run's networks")
     return out, report
+
+
+def _delta_differs(conv1_name: str, target: dict[str, torch.Tensor], source: dict[str, torch.Tensor]) -> bool:
+    """Whether the network of ``conv1_name`` reads older frames as differences in one state and raw in the other."""
+    return _encoding(conv1_name, target) != _encoding(conv1_name, source)
+
+
+def _encoding(conv1_name: str, state: dict[str, torch.Tensor]) -> str:
+    net = conv1_name[:-len("trunk.conv1.weight")]
+    return "as differences" if f"{net}pre.{DELTA_MARKER}" in state else "raw"
 
 
 def _stack_layout(source: torch.Tensor, target: torch.Tensor) -> tuple[tuple[str, ...], int] | None:
@@ -152,7 +186,9 @@ def warm_start(trainer: Any, checkpoint: str | Path) -> dict[str, Any]:
     data = runs.load_checkpoint(path)
     if "model" not in data:
         raise ValueError(f"--init-from {path}: not a scannav checkpoint (no 'model')")
-    state, report = warm_start_state(trainer.model.state_dict(), data["model"], str(path))
+    pre = trainer.model.policy.pre
+    state, report = warm_start_state(trainer.model.state_dict(), data["model"], str(path),
+                                     layout=(pre.keys, pre.frame_stack))
     trainer.model.load_state_dict(state)
     if trainer.learner is not trainer.model:
         trainer.learner.load_state_dict(state)
@@ -160,4 +196,4 @@ def warm_start(trainer: Any, checkpoint: str | Path) -> dict[str, Any]:
     return {"path": str(path), "global_step": step,
             "copied": len(report["copied"]), "widened": report["widened"], "kept": report["kept"],
             "narrowed": report["narrowed"], "folded": report["folded"], "stacked": report["stacked"],
-            "dropped": report["dropped"]}
+            "swapped": report["swapped"], "dropped": report["dropped"]}

@@ -26,7 +26,10 @@ observation the last K frames, newest first, so that moving walls and nets
 show which way they move; it is saved in the env config likewise. With
 ``--init-from`` a single-frame source starts a K-frame run acting exactly as
 the source (its first convolution reads the current frame, the older frames'
-weights start at zero).
+weights start at zero). ``--frame-delta`` (with ``--frame-stack``) feeds the
+networks each older frame as its difference from the newest
+(``NetworkConfig.frame_delta``): the same policies, but motion filters that
+Adam trains at the rate of the others; exports take raw frames as before.
 """
 
 from __future__ import annotations
@@ -99,6 +102,9 @@ def register(sub) -> None:
     t.add_argument("--frame-stack", type=int, default=None, metavar="K",
                    help="observe the last K frames (1-4), newest first: rgb 3K channels, depth K, so the policy can "
                         "see which way walls and nets move (default: 1, the paper's single frame; beyond the paper)")
+    t.add_argument("--frame-delta", action="store_true",
+                   help="with --frame-stack K >= 2: the networks read each older frame as its difference from the "
+                        "newest (the same policies; the motion filters learn at the rate of the others)")
     n = t.add_argument_group("goal-conditioned SCAN (the navigator, beyond the paper)")
     n.add_argument("--goal-obs", action="store_true",
                    help="add the observation key 'goal': the body-frame unit vector to the next waypoint and its "
@@ -172,7 +178,14 @@ def build_train_config(args):
                     gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
-    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, bf16=args.bf16,
+    extra = {}
+    if getattr(args, "frame_delta", False):  # only when given: other runs' configs stay exactly as before
+        from ..agent.config import NetworkConfig
+
+        if (getattr(args, "frame_stack", None) or 1) < 2:
+            raise ValueError("--frame-delta needs --frame-stack K with K >= 2 (it differences the older frames)")
+        extra["network"] = NetworkConfig(frame_delta=True)
+    return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, bf16=args.bf16, **extra,
                        device=args.device or "auto", amp=args.amp or "off",
                        **({} if args.threads is None else {"torch_threads": args.threads}),
                        checkpoint_every_updates=args.checkpoint_every, ppo=ppo)
@@ -273,8 +286,9 @@ def cmd_train(args) -> int:
     if args.resume:
         if args.goal_obs or any(getattr(args, f) is not None for f in GOAL_FLAGS + ("goal_anywhere_prob",)):
             raise ValueError("--goal-obs and the goal options belong to a fresh run; --resume keeps the run's own")
-        if getattr(args, "frame_stack", None) is not None:
-            raise ValueError("--frame-stack belongs to a fresh run; --resume keeps the run's own (its env config)")
+        if getattr(args, "frame_stack", None) is not None or getattr(args, "frame_delta", False):
+            raise ValueError("--frame-stack and --frame-delta belong to a fresh run; --resume keeps the run's own "
+                             "(its env and network configs)")
         if getattr(args, "mix_mirror_prob", None) is not None:
             raise ValueError("--mix-mirror-prob belongs to a fresh run; --resume keeps the run's own course stream")
         if getattr(args, "hall_prob", None) is not None:
