@@ -20,6 +20,8 @@ Two rollout modes exist:
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -62,12 +64,22 @@ class NetworkConfig:
     is learning: Adam scales each weight's step by its own gradient's size, and a motion filter's gradient is the
     small frame difference, so its filters learn at the rate of the others instead of at the ratio of the difference
     to the frame (reports/notes.md, "Frame differences"). False: the older frames as they are."""
+    frame_delta_gain: float = 1.0
+    """Factor g on the frame differences (with ``frame_delta``): the first convolution reads g (x_0 - x_j). Adam
+    steps each weight by about the learning rate whatever its gradient's scale, so g makes the motion filters'
+    effective learning rate g times the others' (their weights start at 0, so g does not change a warm start)."""
 
     def __post_init__(self) -> None:
         for name in ("conv1_channels", "conv1_kernel", "conv1_stride", "conv2_channels", "conv2_kernel",
                      "conv2_stride", "hidden_units"):
             if getattr(self, name) < 1:
                 raise ValueError(f"NetworkConfig.{name} must be >= 1, got {getattr(self, name)}")
+        g = self.frame_delta_gain
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not (math.isfinite(g) and g > 0):
+            raise ValueError(f"NetworkConfig.frame_delta_gain must be a finite number > 0, got {g!r}")
+        if g != 1.0 and not self.frame_delta:
+            raise ValueError(f"NetworkConfig.frame_delta_gain = {g} needs frame_delta = True (it scales the "
+                             "frame differences)")
 
 
 @dataclass(frozen=True)

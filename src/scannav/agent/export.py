@@ -16,7 +16,7 @@ normalisation inside the graph, so a consumer feeds the env's raw observations:
   (B, H, W, 3k) and ``depth`` (B, H, W, k), newest frame first, and its
   metadata records ``frame_stack`` (absent: one frame); a ``NetworkConfig.frame_delta``
   policy, which trains on frame differences, is folded back into raw-frame
-  weights (:func:`~scannav.agent.networks.swap_frame_delta_conv1`), so its graph
+  weights (:func:`~scannav.agent.networks.delta_to_raw_conv1`), so its graph
   takes the same inputs;
 * for a goal-conditioned policy (the navigator, issue 17) one more input,
   ``goal`` float32 (B, 4): the env's goal vector, the body-frame unit vector
@@ -60,7 +60,7 @@ from .. import __version__ as SCANNAV_VERSION
 from .. import runs
 from .config import NetworkConfig
 from .inference import LoadedPolicy, load_policy
-from .networks import ActorCritic, obs_to_torch, swap_frame_delta_conv1
+from .networks import ActorCritic, delta_to_raw_conv1, obs_to_torch
 from .obs_spec import GOAL_DIM, GOAL_KEY, ObsSpec
 # The reader of these files; re-exported so that ``export.load_onnx_policy`` etc. keep working.
 from .onnx_policy import (INPUT_DTYPES, META_PREFIX, ONNX_FORMAT, ONNX_FORMAT_VERSION,  # noqa: F401
@@ -106,7 +106,8 @@ class _PolicyMeanGraph(nn.Module):
         scale += [float(pre.depth_scale)] * k if "depth" in keys else []  # channel order of ObsPreprocessor
         with torch.no_grad():
             if pre.frame_delta:  # folded back into raw-frame weights: the graph takes the frames as the env gives them
-                self.trunk.conv1.weight.copy_(swap_frame_delta_conv1(self.trunk.conv1.weight, pre.keys, k))
+                self.trunk.conv1.weight.copy_(delta_to_raw_conv1(self.trunk.conv1.weight, pre.keys, k,
+                                                                  float(pre.frame_delta_gain)))
             self.trunk.conv1.weight.mul_(torch.tensor(scale, dtype=torch.float32)[None, :, None, None])
         self.max_range_m = 1.0 / float(pre.depth_scale)
         self.register_buffer("action_low", model.action_low.detach().clone())

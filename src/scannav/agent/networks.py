@@ -30,10 +30,12 @@ for both keys; only the first convolution's input channels change (4k for
 RGB-D, rgb channels first, then depth, as for one frame). k = 1 gives exactly
 the networks above. With ``NetworkConfig.frame_delta`` the preprocessor hands
 the first convolution each older frame as its difference from the newest one
-(normalised units), x_j -> x_0 - x_j for j >= 1; the network then also holds the
-buffer ``pre.frame_delta`` (only then, so that other networks keep their
+(normalised units) times the gain g (``NetworkConfig.frame_delta_gain``),
+x_j -> g (x_0 - x_j) for j >= 1; the network then also holds g as the buffer
+``pre.frame_delta_gain`` (only then, so that other networks keep their
 ``state_dict`` keys, and a delta network's weights cannot be loaded as raw-frame
-ones). :func:`swap_frame_delta_conv1` gives the raw-frame weights that act the same (and back).
+ones). :func:`delta_to_raw_conv1` and :func:`raw_to_delta_conv1` convert the
+first convolution's weights between the two encodings exactly.
 """
 
 from __future__ import annotations
@@ -64,7 +66,8 @@ class ObsPreprocessor(nn.Module):
     With a ``goal`` key in the space the output is the pair (image tensor, normalised goal (B, 4)).
     """
 
-    def __init__(self, observation_space: spaces.Dict, frame_delta: bool = False) -> None:
+    def __init__(self, observation_space: spaces.Dict, frame_delta: bool = False, frame_delta_gain: float = 1.0
+                 ) -> None:
         super().__init__()
         if not isinstance(observation_space, spaces.Dict):
             raise ValueError(f"observation_space must be a gymnasium.spaces.Dict, got {type(observation_space).__name__}")
@@ -82,8 +85,9 @@ class ObsPreprocessor(nn.Module):
                              f"{self.frame_stack} frame there is no older frame to difference")
         self.frame_delta = bool(frame_delta)
         """Older frames enter as their difference from the newest (``NetworkConfig.frame_delta``)."""
-        if self.frame_delta:  # a marker in the state_dict; only then, so that other networks keep their keys
-            self.register_buffer("frame_delta_marker", torch.tensor(1.0, dtype=torch.float32))
+        if self.frame_delta:  # in the state_dict only then, so that other networks keep their keys
+            # A buffer, so that a checkpoint carries the gain its weights were trained with.
+            self.register_buffer("frame_delta_gain", torch.tensor(float(frame_delta_gain), dtype=torch.float32))
         for key in self.keys:
             box = observation_space.spaces[key]
             if hw is not None and box.shape[:2] != hw:
@@ -139,29 +143,44 @@ class ObsPreprocessor(nn.Module):
                 x = torch.clamp(x * self.depth_scale, 0.0, 1.0)
             x = x.permute(0, 3, 1, 2)
             if self.frame_delta:
-                x = frame_differences(x, FRAME_CHANNELS[key])
+                x = frame_differences(x, FRAME_CHANNELS[key], self.frame_delta_gain)
             parts.append(x)
         return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
 
 
-def frame_differences(x: torch.Tensor, per_frame: int) -> torch.Tensor:
-    """(B, per_frame k, H, W), newest frame first -> the newest frame, then x_0 - x_j for each older frame j."""
+def frame_differences(x: torch.Tensor, per_frame: int, gain: torch.Tensor | float = 1.0) -> torch.Tensor:
+    """(B, per_frame k, H, W), newest frame first -> the newest frame, then gain (x_0 - x_j) for each older frame j."""
     newest = x[:, :per_frame]
     k = x.shape[1] // per_frame
-    return torch.cat([newest, newest.repeat(1, k - 1, 1, 1) - x[:, per_frame:]], dim=1)
+    return torch.cat([newest, gain * (newest.repeat(1, k - 1, 1, 1) - x[:, per_frame:])], dim=1)
 
 
-def swap_frame_delta_conv1(weight: torch.Tensor, keys: tuple[str, ...], k: int) -> torch.Tensor:
-    """First-convolution weights (C, Cin k, kh, kw) of a ``frame_delta`` trunk -> the raw-frame weights that act
-    the same, and back: the map is its own inverse. W_a x_0 + sum_j D_j (x_0 - x_j) = (W_a + sum_j D_j) x_0
-    - sum_j D_j x_j (the convolution is linear; the bias is unchanged), so each way new_0 = w_0 + sum_j w_j and
-    new_j = -w_j. Layout per key, rgb then depth: k frames of its per-frame channels, newest first."""
+def delta_to_raw_conv1(weight: torch.Tensor, keys: tuple[str, ...], k: int, gain: float = 1.0) -> torch.Tensor:
+    """First-convolution weights (C, Cin k, kh, kw) of a ``frame_delta`` trunk with gain g -> the raw-frame weights
+    that act the same: W_a x_0 + sum_j D_j g (x_0 - x_j) = (W_a + g sum_j D_j) x_0 - sum_j g D_j x_j (the
+    convolution is linear; the bias is unchanged). Layout per key, rgb then depth: k frames of its per-frame
+    channels, newest first."""
+    w, at = weight.clone(), 0
+    for key in keys:
+        per = FRAME_CHANNELS[key]
+        older = weight[:, at + per:at + per * k] * gain
+        w[:, at:at + per] = weight[:, at:at + per] + older.reshape(older.shape[0], k - 1, per, *older.shape[2:]).sum(1)
+        w[:, at + per:at + per * k] = -older
+        at += per * k
+    return w
+
+
+def raw_to_delta_conv1(weight: torch.Tensor, keys: tuple[str, ...], k: int, gain: float = 1.0) -> torch.Tensor:
+    """The inverse of :func:`delta_to_raw_conv1`: raw-frame weights W -> the ``frame_delta`` weights with gain g
+    that act the same (D_j = -W_j / g, W_a = W_0 + sum_j W_j)."""
+    if not gain > 0:
+        raise ValueError(f"frame-delta gain must be > 0, got {gain}")
     w, at = weight.clone(), 0
     for key in keys:
         per = FRAME_CHANNELS[key]
         older = weight[:, at + per:at + per * k]
         w[:, at:at + per] = weight[:, at:at + per] + older.reshape(older.shape[0], k - 1, per, *older.shape[2:]).sum(1)
-        w[:, at + per:at + per * k] = -older
+        w[:, at + per:at + per * k] = -older / gain
         at += per * k
     return w
 
@@ -259,7 +278,7 @@ class PolicyNet(nn.Module):
 
     def __init__(self, observation_space: spaces.Dict, action_dim: int, cfg: NetworkConfig) -> None:
         super().__init__()
-        self.pre = ObsPreprocessor(observation_space, cfg.frame_delta)
+        self.pre = ObsPreprocessor(observation_space, cfg.frame_delta, cfg.frame_delta_gain)
         self.trunk = ConvTrunk(self.pre.in_channels, self.pre.height_px, self.pre.width_px, cfg, self.pre.goal_dim)
         self.mean_head = nn.Linear(cfg.hidden_units, action_dim)
         _init_linear(self.mean_head, 0.01)
@@ -275,7 +294,7 @@ class ValueNet(nn.Module):
 
     def __init__(self, observation_space: spaces.Dict, cfg: NetworkConfig) -> None:
         super().__init__()
-        self.pre = ObsPreprocessor(observation_space, cfg.frame_delta)
+        self.pre = ObsPreprocessor(observation_space, cfg.frame_delta, cfg.frame_delta_gain)
         self.trunk = ConvTrunk(self.pre.in_channels, self.pre.height_px, self.pre.width_px, cfg, self.pre.goal_dim)
         self.value_head = nn.Linear(cfg.hidden_units, 1)
         _init_linear(self.value_head, 1.0)

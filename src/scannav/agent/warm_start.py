@@ -30,11 +30,13 @@ Rules, per tensor of the new model:
   the source (it cannot yet see motion, and learns to); reported as ``stacked``.
   A ``NetworkConfig.frame_delta`` trunk reads its older frames as differences
   from the newest, and zero weights on them act the same way;
-* the first convolution of a k-frame trunk from a k-frame source of the other
-  frame encoding (raw frames into ``frame_delta``, or back): converted exactly
-  (:func:`~scannav.agent.networks.swap_frame_delta_conv1`), so the new policy
-  acts as the source; reported as ``swapped``. The ``pre.frame_delta_marker``
-  buffer a delta network holds is kept from the target, or dropped from the source;
+* the first convolution of a k-frame trunk from a k-frame source of another
+  frame encoding (raw frames into ``frame_delta``, back, or another
+  ``frame_delta_gain``): converted exactly
+  (:func:`~scannav.agent.networks.delta_to_raw_conv1`, then
+  :func:`~scannav.agent.networks.raw_to_delta_conv1`), so the new policy acts
+  as the source; reported as ``swapped``. The ``pre.frame_delta_gain`` buffer a
+  delta network holds is the target's own (kept), and a source's is dropped;
 * only in the new model (the goal's ``goal_scale`` buffer): kept as initialised;
   only in a goal-conditioned source that is narrowed (its ``goal_scale``): dropped;
 * anything else (a different trunk, other image keys): ``ValueError`` naming
@@ -51,10 +53,10 @@ import torch
 from .. import runs
 from ..env.frame_stack import FRAME_CHANNELS, SINGLE_FRAME_KEYS
 from ..env.goal import GOAL_DIM
-from .networks import swap_frame_delta_conv1
+from .networks import delta_to_raw_conv1, raw_to_delta_conv1
 
-DELTA_MARKER = "frame_delta_marker"
-"""The buffer a ``NetworkConfig.frame_delta`` network's preprocessor holds (``pre.frame_delta_marker``)."""
+DELTA_GAIN = "frame_delta_gain"
+"""The buffer a ``NetworkConfig.frame_delta`` network's preprocessor holds (``pre.frame_delta_gain``: its gain)."""
 
 BLIND_GOAL = (1.0, 0.0, 0.0, 1.0)
 """The normalised goal input (body-frame unit vector x, y, z, distance / clip) folded into a goal-blind
@@ -81,8 +83,11 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
     narrowed = _narrowed_layers(target, source)
     for name, t in target.items():
         s = source.get(name)
-        if s is None:
-            if not name.endswith(("goal_scale", DELTA_MARKER)):
+        if name.endswith(DELTA_GAIN):  # the target's configured gain; its conv1 is converted to it below
+            out[name] = t.clone()
+            report["kept"].append(name)
+        elif s is None:
+            if not name.endswith("goal_scale"):
                 raise ValueError(f"--init-from {where}: it has no tensor {name!r} (shape {tuple(t.shape)}); "
                                  f"its networks differ from this run's")
             out[name] = t.clone()
@@ -95,11 +100,15 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
             fold = w_goal @ torch.tensor(BLIND_GOAL, dtype=torch.float64)
             out[name] = (s.detach().to(torch.float64) + fold).to(t.dtype)
             report["folded"].append(name)
-        elif name.endswith("trunk.conv1.weight") and s.shape == t.shape and _delta_differs(name, target, source):
+        elif name.endswith("trunk.conv1.weight") and s.shape == t.shape and \
+                _delta_gain(name, target) != _delta_gain(name, source):
             if layout is None or layout[1] < 2:
                 raise ValueError(f"--init-from {where}: {name!r} reads its frames {_encoding(name, source)} there "
                                  f"and {_encoding(name, target)} here; converting it needs the target's frame layout")
-            out[name] = swap_frame_delta_conv1(s.detach().to(t.dtype), tuple(layout[0]), int(layout[1]))
+            keys, k = tuple(layout[0]), int(layout[1])
+            w, g_s, g_t = s.detach().to(t.dtype), _delta_gain(name, source), _delta_gain(name, target)
+            w = w if g_s is None else delta_to_raw_conv1(w, keys, k, g_s)
+            out[name] = w if g_t is None else raw_to_delta_conv1(w, keys, k, g_t)
             report["swapped"].append(name)
         elif s.shape == t.shape:
             out[name] = s.detach().to(t.dtype).clone()
@@ -117,8 +126,8 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
             raise ValueError(f"--init-from {where}: tensor {name!r} has shape {tuple(s.shape)} there and "
                              f"{tuple(t.shape)} here; its networks differ from this run's")
     unused = sorted(set(source) - set(target))
-    report["dropped"] += [n for n in unused if n.endswith(DELTA_MARKER)]  # a delta source into raw frames
-    unused = [n for n in unused if not n.endswith(DELTA_MARKER)]
+    report["dropped"] += [n for n in unused if n.endswith(DELTA_GAIN)]  # a delta source into raw frames
+    unused = [n for n in unused if not n.endswith(DELTA_GAIN)]
     if narrowed:  # a goal-conditioned source narrowed to a goal-blind run: its goal buffers have no use here
         report["dropped"] += [n for n in unused if n.endswith("goal_scale")]
         unused = [n for n in unused if n not in report["dropped"]]
@@ -127,14 +136,15 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
     return out, report
 
 
-def _delta_differs(conv1_name: str, target: dict[str, torch.Tensor], source: dict[str, torch.Tensor]) -> bool:
-    """Whether the network of ``conv1_name`` reads older frames as differences in one state and raw in the other."""
-    return _encoding(conv1_name, target) != _encoding(conv1_name, source)
+def _delta_gain(conv1_name: str, state: dict[str, torch.Tensor]) -> float | None:
+    """The frame-difference gain of the network of ``conv1_name`` in ``state`` (None: it reads raw frames)."""
+    g = state.get(f"{conv1_name[:-len('trunk.conv1.weight')]}pre.{DELTA_GAIN}")
+    return None if g is None else float(g)
 
 
 def _encoding(conv1_name: str, state: dict[str, torch.Tensor]) -> str:
-    net = conv1_name[:-len("trunk.conv1.weight")]
-    return "as differences" if f"{net}pre.{DELTA_MARKER}" in state else "raw"
+    g = _delta_gain(conv1_name, state)
+    return "raw" if g is None else f"as differences (gain {g:g})"
 
 
 def _stack_layout(source: torch.Tensor, target: torch.Tensor) -> tuple[tuple[str, ...], int] | None:

@@ -29,7 +29,8 @@ the source (its first convolution reads the current frame, the older frames'
 weights start at zero). ``--frame-delta`` (with ``--frame-stack``) feeds the
 networks each older frame as its difference from the newest
 (``NetworkConfig.frame_delta``): the same policies, but motion filters that
-Adam trains at the rate of the others; exports take raw frames as before.
+Adam trains at the rate of the others (``--frame-delta-gain G``: G times
+that rate); exports take raw frames as before.
 """
 
 from __future__ import annotations
@@ -105,6 +106,9 @@ def register(sub) -> None:
     t.add_argument("--frame-delta", action="store_true",
                    help="with --frame-stack K >= 2: the networks read each older frame as its difference from the "
                         "newest (the same policies; the motion filters learn at the rate of the others)")
+    t.add_argument("--frame-delta-gain", type=float, default=None, metavar="G",
+                   help="with --frame-delta: the differences are multiplied by G, so Adam trains the motion "
+                        "filters G times as fast as the other weights (default: 1)")
     n = t.add_argument_group("goal-conditioned SCAN (the navigator, beyond the paper)")
     n.add_argument("--goal-obs", action="store_true",
                    help="add the observation key 'goal': the body-frame unit vector to the next waypoint and its "
@@ -179,12 +183,18 @@ def build_train_config(args):
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
     extra = {}
+    gain = getattr(args, "frame_delta_gain", None)
+    if gain is not None and not getattr(args, "frame_delta", False):
+        raise ValueError("--frame-delta-gain needs --frame-delta (it scales the frame differences)")
     if getattr(args, "frame_delta", False):  # only when given: other runs' configs stay exactly as before
         from ..agent.config import NetworkConfig
 
         if (getattr(args, "frame_stack", None) or 1) < 2:
             raise ValueError("--frame-delta needs --frame-stack K with K >= 2 (it differences the older frames)")
-        extra["network"] = NetworkConfig(frame_delta=True)
+        try:
+            extra["network"] = NetworkConfig(frame_delta=True, frame_delta_gain=1.0 if gain is None else gain)
+        except ValueError as e:
+            raise ValueError(f"--frame-delta-gain: {e}") from e
     return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, bf16=args.bf16, **extra,
                        device=args.device or "auto", amp=args.amp or "off",
                        **({} if args.threads is None else {"torch_threads": args.threads}),
@@ -286,9 +296,10 @@ def cmd_train(args) -> int:
     if args.resume:
         if args.goal_obs or any(getattr(args, f) is not None for f in GOAL_FLAGS + ("goal_anywhere_prob",)):
             raise ValueError("--goal-obs and the goal options belong to a fresh run; --resume keeps the run's own")
-        if getattr(args, "frame_stack", None) is not None or getattr(args, "frame_delta", False):
-            raise ValueError("--frame-stack and --frame-delta belong to a fresh run; --resume keeps the run's own "
-                             "(its env and network configs)")
+        if getattr(args, "frame_stack", None) is not None or getattr(args, "frame_delta", False) or \
+                getattr(args, "frame_delta_gain", None) is not None:
+            raise ValueError("--frame-stack, --frame-delta and --frame-delta-gain belong to a fresh run; --resume "
+                             "keeps the run's own (its env and network configs)")
         if getattr(args, "mix_mirror_prob", None) is not None:
             raise ValueError("--mix-mirror-prob belongs to a fresh run; --resume keeps the run's own course stream")
         if getattr(args, "hall_prob", None) is not None:
