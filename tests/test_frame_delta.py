@@ -21,27 +21,16 @@ from scannav.agent.inference import load_policy
 from scannav.agent.networks import ActorCritic, ObsPreprocessor, delta_to_raw_conv1, obs_to_torch, raw_to_delta_conv1
 from scannav.agent.warm_start import warm_start_state
 from scannav.cli import main as cli_main
-from scannav.env.config import EnvConfig
-from scannav.env.scan_env import make_spaces
+from test_frame_stack_agent import _model as _stack_model
+from test_frame_stack_agent import _obs, _space
 
 SMALL = NetworkConfig(conv1_channels=4, conv2_channels=8, hidden_units=32)
 DELTA = NetworkConfig(conv1_channels=4, conv2_channels=8, hidden_units=32, frame_delta=True)
 GAIN4 = NetworkConfig(conv1_channels=4, conv2_channels=8, hidden_units=32, frame_delta=True, frame_delta_gain=4.0)
 
 
-def _space(k: int, obs_mode: str = "rgbd"):
-    return make_spaces(EnvConfig(obs_mode=obs_mode, frame_stack=k))
-
-
 def _model(k: int, net: NetworkConfig, obs_mode: str = "rgbd", seed: int = 0) -> ActorCritic:
-    torch.manual_seed(seed)
-    return ActorCritic(*_space(k, obs_mode), net)
-
-
-def _obs(space, n: int = 5, seed: int = 1) -> dict:
-    space.seed(seed)
-    batch = [space.sample() for _ in range(n)]
-    return {k: np.stack([b[k] for b in batch]) for k in space.spaces}
+    return _stack_model(k, obs_mode, seed, net)
 
 
 def _act(model: ActorCritic, obs: dict):
