@@ -68,6 +68,10 @@ class NetworkConfig:
     """Factor g on the frame differences (with ``frame_delta``): the first convolution reads g (x_0 - x_j). Adam
     steps each weight by about the learning rate whatever its gradient's scale, so g makes the motion filters'
     effective learning rate g times the others' (their weights start at 0, so g does not change a warm start)."""
+    mover_head: bool = False
+    """An auxiliary linear head on the policy trunk's hidden units that predicts which way the nearest moving wall
+    or net moves, as a unit vector in the body frame (FLU; :mod:`scannav.agent.mover_labels`). Trained only with
+    ``PPOConfig.mover_aux_coef`` > 0; never used to act and not exported (beyond the paper)."""
 
     def __post_init__(self) -> None:
         for name in ("conv1_channels", "conv1_kernel", "conv1_stride", "conv2_channels", "conv2_kernel",
@@ -143,6 +147,13 @@ class PPOConfig:
     for 3 actions, gains less than this route arc length (m) while the nearest-safe label gains at least twice
     that (a hover or a turn back where the way on is open; ``RouteTeacher(stall_gain_m=)``); 0 (default): unsafe
     actions only."""
+    mover_aux_coef: float = 0.0
+    """c_mv, weight of the auxiliary mover loss c_mv · mean over labelled states of ||h(s) - u(s)||^2, where h is
+    the policy's ``mover_head`` and u the privileged unit direction of motion of the nearest mover within
+    ``mover_aux_range_m`` (body frame; :mod:`scannav.agent.mover_labels`). It shapes the policy trunk's features
+    to tell which way walls and nets move; 0 (default) is the paper's loss (needs ``NetworkConfig.mover_head``)."""
+    mover_aux_range_m: float = 5.0
+    """A state is labelled only where a mover's surface lies within this distance of the drone centre, metres."""
 
     def __post_init__(self) -> None:
         if self.rollout_mode not in ROLLOUT_MODES:
@@ -159,7 +170,7 @@ class PPOConfig:
         if not self.kl_beta_min <= self.kl_beta_init <= self.kl_beta_max:
             raise ValueError("PPOConfig: need kl_beta_min <= kl_beta_init <= kl_beta_max, got "
                              f"{self.kl_beta_min}, {self.kl_beta_init}, {self.kl_beta_max}")
-        for name in ("vf_coef", "ent_coef", "imitation_coef", "imitation_decay_steps"):
+        for name in ("vf_coef", "ent_coef", "imitation_coef", "imitation_decay_steps", "mover_aux_coef"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"PPOConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.imitation_label not in IMITATION_LABELS:
@@ -172,6 +183,8 @@ class PPOConfig:
                                                      and self.imitation_label != "nearest_safe"):
             raise ValueError(f"PPOConfig.imitation_stall_gain_m must be >= 0, and > 0 needs imitation_label "
                              f"'nearest_safe'; got {self.imitation_stall_gain_m} with {self.imitation_label!r}")
+        if not (math.isfinite(self.mover_aux_range_m) and self.mover_aux_range_m > 0):
+            raise ValueError(f"PPOConfig.mover_aux_range_m must be a finite distance > 0, got {self.mover_aux_range_m}")
 
 
 def cpu_has_native_bf16() -> bool:
@@ -238,6 +251,8 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.log_every_updates < 1:
             raise ValueError(f"TrainConfig.log_every_updates must be >= 1, got {self.log_every_updates}")
+        if self.ppo.mover_aux_coef > 0 and not self.network.mover_head:
+            raise ValueError("PPOConfig.mover_aux_coef > 0 needs NetworkConfig.mover_head = True (the head it trains)")
         if not all(isinstance(t, str) and t for t in self.reward_terms):
             raise ValueError(f"TrainConfig.reward_terms must be non-empty strings, got {self.reward_terms!r}")
 

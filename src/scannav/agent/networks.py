@@ -50,6 +50,7 @@ from torch import nn
 from ..env.frame_stack import FRAME_CHANNELS, frame_stack_of  # numpy only
 from ..env.goal import GOAL_DIM, GOAL_KEY, goal_box_clip_m  # numpy only
 from .config import NetworkConfig
+from .mover_labels import MOVER_LABEL_DIM  # numpy only
 
 OBS_KEYS = ("rgb", "depth")
 
@@ -283,10 +284,25 @@ class PolicyNet(nn.Module):
         self.mean_head = nn.Linear(cfg.hidden_units, action_dim)
         _init_linear(self.mean_head, 0.01)
         self.log_std = nn.Parameter(torch.full((action_dim,), float(cfg.init_log_std)))
+        self.mover_head: nn.Linear | None = None
+        """``NetworkConfig.mover_head``: hidden units -> the nearest mover's body-frame direction of motion (3),
+        an auxiliary prediction (:mod:`scannav.agent.mover_labels`); None (and absent from the state_dict) otherwise.
+        Initialised inside a forked RNG, so that every other layer's initialisation draws are unchanged."""
+        if cfg.mover_head:
+            with torch.random.fork_rng(devices=[]):
+                self.mover_head = nn.Linear(cfg.hidden_units, MOVER_LABEL_DIM)
+                _init_linear(self.mover_head, 1.0)
 
     def forward(self, obs: dict[str, torch.Tensor] | Normalised) -> torch.Tensor:
         """``obs`` is the raw dict, or :attr:`pre`'s output (the PPO update normalises once)."""
         return self.mean_head(_trunk_features(self.pre, self.trunk, obs))
+
+    def mean_and_mover(self, obs: dict[str, torch.Tensor] | Normalised) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action means (B, A), mover-direction predictions (B, 3)) from one pass of the trunk (needs the head)."""
+        if self.mover_head is None:
+            raise ValueError("PolicyNet.mean_and_mover: this network has no mover head (NetworkConfig.mover_head)")
+        features = _trunk_features(self.pre, self.trunk, obs)
+        return self.mean_head(features), self.mover_head(features)
 
 
 class ValueNet(nn.Module):

@@ -14,7 +14,10 @@ The loss minimised on each minibatch is::
 Beyond the paper, a batch may carry a privileged teacher's action for each state
 (:mod:`scannav.agent.teacher`); with a coefficient c_im > 0 the loss gains
 ``c_im · imitation_loss`` (:func:`imitation_loss`). With c_im = 0 (the default)
-the loss is the paper's, bit for bit.
+the loss is the paper's, bit for bit. Likewise a batch may carry privileged mover
+labels (:mod:`scannav.agent.mover_labels`) for a policy with a mover head; with
+``PPOConfig.mover_aux_coef`` c_mv > 0 the loss gains ``c_mv · mover_aux_loss``
+(:func:`mover_aux_loss`).
 """
 
 from __future__ import annotations
@@ -73,6 +76,10 @@ class PPOBatch:
     """The privileged teacher's action at each state, (B, A) in [-1, 1] (None: no teacher)."""
     teacher_weights: torch.Tensor | None = None
     """Each label's weight, (B,) (None: all 1)."""
+    mover_labels: torch.Tensor | None = None
+    """The nearest mover's body-frame direction of motion at each state, (B, 3) (None: no auxiliary labels)."""
+    mover_weights: torch.Tensor | None = None
+    """1 where a state has a mover label, else 0, (B,)."""
 
     @property
     def size(self) -> int:
@@ -104,6 +111,8 @@ class UpdateStats:
     """Mean :func:`imitation_loss` over the minibatches, whatever c_im (None without teacher labels)."""
     imitation_coef: float = 0.0
     """c_im the update used."""
+    mover_aux_loss: float | None = None
+    """Mean :func:`mover_aux_loss` over the minibatches, whatever c_mv (None without mover labels or head)."""
 
 
 def imitation_loss(mean: torch.Tensor, teacher: torch.Tensor, low: float = -1.0, high: float = 1.0,
@@ -121,6 +130,15 @@ def imitation_loss(mean: torch.Tensor, teacher: torch.Tensor, low: float = -1.0,
     diff = torch.where(saturated, torch.zeros_like(diff), diff)
     per_sample = (diff * diff).sum(-1)
     return (per_sample if weights is None else per_sample * weights.to(per_sample.dtype)).mean()
+
+
+def mover_aux_loss(prediction: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Mean over the labelled states (weight 1) of ||prediction - label||^2 (summed over the 3 entries); 0 where
+    none is labelled. A mean over labelled states only, so the pull does not shrink with how rarely movers are
+    near (unlike :func:`imitation_loss`, whose labels ask the policy to act)."""
+    w = weights.to(prediction.dtype)
+    per_sample = ((prediction - labels.to(prediction.dtype)) ** 2).sum(-1)
+    return (per_sample * w).sum() / torch.clamp(w.sum(), min=1.0)
 
 
 def _index_obs(obs: dict[str, torch.Tensor] | Normalised, idx: torch.Tensor):
@@ -160,7 +178,11 @@ def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: fl
     """The minibatch loss -L_CLIP + β·KL + c1·L_VF - c2·S (+ c_im·L_IM with teacher labels and
     ``imitation_coef`` > 0) on ``batch[idx]``, and its parts as floats."""
     obs = _index_obs(batch.obs, idx)
-    mean = model.policy(obs)
+    aux = batch.mover_labels is not None and model.policy.mover_head is not None
+    if aux:
+        mean, mover_pred = model.policy.mean_and_mover(obs)
+    else:
+        mean = model.policy(obs)
     log_std = model.policy.log_std.expand_as(mean)
     # The ratio uses the raw (unclipped) sampled actions: clipping happens only in the env.
     ratio = torch.exp(gaussian_log_prob(batch.actions[idx], mean, log_std) - batch.logprobs[idx])
@@ -180,9 +202,15 @@ def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: fl
         if imitation_coef > 0:
             loss = loss + imitation_coef * l_im
         im = float(l_im.detach())
+    mv = None
+    if aux:  # logged even at c_mv = 0: how well the trunk tells which way movers go
+        l_mv = mover_aux_loss(mover_pred, batch.mover_labels[idx], batch.mover_weights[idx])
+        if cfg.mover_aux_coef > 0:
+            loss = loss + cfg.mover_aux_coef * l_mv
+        mv = float(l_mv.detach())
     with torch.no_grad():
         parts = {"pl": float(-l_clip), "vl": float(value_loss), "ent": float(entropy), "kl": float(kl),
-                 "cf": float(((ratio - 1.0).abs() > cfg.clip_eps).float().mean()), "im": im}
+                 "cf": float(((ratio - 1.0).abs() > cfg.clip_eps).float().mean()), "im": im, "mv": mv}
     return loss, parts
 
 
@@ -204,6 +232,7 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
     value_params = list(model.value.parameters())
     sums = {"pl": 0.0, "vl": 0.0, "ent": 0.0, "kl": 0.0, "cf": 0.0}
     im_sum: float | None = None
+    mv_sum: float | None = None
     count = 0
     for _ in range(cfg.update_epochs):
         perm = torch.from_numpy(rng.permutation(n))
@@ -227,6 +256,8 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
                 sums[k] += parts[k]
             if parts["im"] is not None:
                 im_sum = (im_sum or 0.0) + parts["im"]
+            if parts["mv"] is not None:
+                mv_sum = (mv_sum or 0.0) + parts["mv"]
             count += 1
     with torch.no_grad():
         kl_mean = _batch_kl(model, batch)
@@ -238,6 +269,7 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
         kl=kl_mean, kl_beta=new_beta, clip_frac=sums["cf"] / count, explained_variance=ev,
         learning_rate=float(optimizer.param_groups[0]["lr"]),
         imitation_loss=None if im_sum is None else im_sum / count, imitation_coef=float(imitation_coef),
+        mover_aux_loss=None if mv_sum is None else mv_sum / count,
     )
 
 

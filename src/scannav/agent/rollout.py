@@ -106,6 +106,10 @@ class Rollout:
     """(T, N, A) the privileged teacher's action at each observation (None: no teacher)."""
     teacher_weights: torch.Tensor | None = None
     """(T, N) each label's weight in the imitation loss (1, or 0 where the teacher does not intervene)."""
+    mover_labels: torch.Tensor | None = None
+    """(T, N, 3) the nearest mover's body-frame direction of motion at each observation (None: no labeler)."""
+    mover_weights: torch.Tensor | None = None
+    """(T, N) 1 where a mover was within range of the drone, else 0."""
 
     def to_batch(self, gamma: float, lam: float) -> PPOBatch:
         """GAE over the rollout, then flatten the valid steps into a :class:`PPOBatch`."""
@@ -123,6 +127,8 @@ class Rollout:
             values=flat(torch.from_numpy(self.values.astype(np.float32))),
             teacher_actions=None if self.teacher_actions is None else flat(self.teacher_actions),
             teacher_weights=None if self.teacher_weights is None else flat(self.teacher_weights),
+            mover_labels=None if self.mover_labels is None else flat(self.mover_labels),
+            mover_weights=None if self.mover_weights is None else flat(self.mover_weights),
         )
 
 
@@ -170,13 +176,17 @@ class RolloutCollector:
     """Steps a vector env with a policy and keeps the state that spans rollouts (current obs, episode sums)."""
 
     def __init__(self, envs: VectorEnv, reward_terms: Sequence[str], gamma: float, normalize_reward: bool,
-                 teacher: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+                 teacher: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
+                 mover_labeler: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
         """``teacher``: called before each step with the policy's mean actions (N, A), gives the (N, A) labels
         of the current observations and their (N,) weights (:class:`~scannav.agent.teacher.RouteTeacher`);
-        they are recorded, never executed."""
+        they are recorded, never executed. ``mover_labeler``: called before each step, gives the (N, 3)
+        auxiliary mover labels of the current observations and their (N,) weights
+        (:class:`~scannav.agent.mover_labels.MoverLabeler`)."""
         check_vector_env(envs)
         self.envs = envs
         self.teacher = teacher
+        self.mover_labeler = mover_labeler
         self.num_envs = int(envs.num_envs)
         self.reward_terms = tuple(reward_terms)
         self.scaler = RewardScaler(self.num_envs, gamma) if normalize_reward else None
@@ -211,7 +221,7 @@ class RolloutCollector:
         keys, n = model.obs_keys, self.num_envs
         adim = model.action_dim
         bufs: dict[str, list] = {k: [] for k in ("obs", "act", "logp", "mean", "val", "rew", "nval", "term",
-                                                 "trunc", "valid", "raw", "teach", "tw")}
+                                                 "trunc", "valid", "raw", "teach", "tw", "mv", "mw")}
         episodes: list[EpisodeRecord] = []
         finished = np.zeros(n, dtype=bool)
         t = 0
@@ -231,6 +241,10 @@ class RolloutCollector:
                 labels, weights = self.teacher(mean.numpy())
                 bufs["teach"].append(torch.from_numpy(np.asarray(labels, dtype=np.float32)))
                 bufs["tw"].append(torch.from_numpy(np.asarray(weights, dtype=np.float32)))
+            if self.mover_labeler is not None:  # likewise: the movers' state this observation shows
+                labels, weights = self.mover_labeler()
+                bufs["mv"].append(torch.from_numpy(np.asarray(labels, dtype=np.float32)))
+                bufs["mw"].append(torch.from_numpy(np.asarray(weights, dtype=np.float32)))
             next_obs, reward, term, trunc, info = self.envs.step(env_action)
             reward = np.asarray(reward, dtype=np.float64)
             term, trunc = np.asarray(term, dtype=bool), np.asarray(trunc, dtype=bool)
@@ -267,6 +281,8 @@ class RolloutCollector:
             valid=np.stack(bufs["valid"]), raw_rewards=np.stack(bufs["raw"]),
             teacher_actions=torch.stack(bufs["teach"]) if bufs["teach"] else None,
             teacher_weights=torch.stack(bufs["tw"]) if bufs["tw"] else None,
+            mover_labels=torch.stack(bufs["mv"]) if bufs["mv"] else None,
+            mover_weights=torch.stack(bufs["mw"]) if bufs["mw"] else None,
         )
         return rollout, episodes
 

@@ -78,6 +78,10 @@ class Trainer:
             raise ValueError("PPOConfig.imitation_coef > 0 needs the local rollout collector: the privileged "
                              "teacher reads the vector env's poses in this process (the Ray backend's workers "
                              "do not label their rollouts)")
+        if config.ppo.mover_aux_coef > 0 and collector is not None:
+            raise ValueError("PPOConfig.mover_aux_coef > 0 needs the local rollout collector: the mover labels "
+                             "read the vector env's movers in this process (the Ray backend's workers do not "
+                             "label their rollouts)")
         self.config = config
         self.run_config = dict(run_config or {})
         self.envs = envs
@@ -115,8 +119,14 @@ class Trainer:
             teacher = RouteTeacher(envs, only_when_unsafe=config.ppo.imitation_only_unsafe,
                                    label=config.ppo.imitation_label,
                                    stall_gain_m=config.ppo.imitation_stall_gain_m)  # clear error: bad env
+        mover_labeler = None
+        if config.ppo.mover_aux_coef > 0:
+            from .mover_labels import MoverLabeler
+
+            mover_labeler = MoverLabeler(envs, config.ppo.mover_aux_range_m)  # clear error: bad env
         self.collector = collector if collector is not None else RolloutCollector(
-            envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward, teacher=teacher)
+            envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward, teacher=teacher,
+            mover_labeler=mover_labeler)
         self._needs_reset_seed: int | None = int(self.rng.integers(2**31 - 1))
         self.run_dir = None if run_dir is None else Path(run_dir)
         self._writer = None
@@ -337,6 +347,13 @@ class Trainer:
                 if c["labels"]:
                     m["charts/teacher_unsafe_share"] = c["unsafe"] / c["labels"]
                     m["charts/teacher_stall_share"] = c["stalled"] / c["labels"]
+        if self.config.ppo.mover_aux_coef > 0:
+            m["losses/mover_aux"] = s.mover_aux_loss
+            take = getattr(getattr(self.collector, "mover_labeler", None), "take_counts", None)
+            if take is not None:
+                c = take()
+                if c["labels"]:
+                    m["charts/mover_label_share"] = c["labelled"] / c["labels"]
         extra = getattr(self.collector, "metrics", None)  # e.g. the Ray backend's per-worker rates
         if extra is not None:
             m.update(extra())

@@ -37,7 +37,8 @@ Rules, per tensor of the new model:
   :func:`~scannav.agent.networks.raw_to_delta_conv1`), so the new policy acts
   as the source; reported as ``swapped``. The ``pre.frame_delta_gain`` buffer a
   delta network holds is the target's own (kept), and a source's is dropped;
-* only in the new model (the goal's ``goal_scale`` buffer): kept as initialised;
+* only in the new model (the goal's ``goal_scale`` buffer, the auxiliary ``mover_head``): kept as initialised;
+  only in the source (its ``mover_head``, into a run without one): dropped;
   only in a goal-conditioned source that is narrowed (its ``goal_scale``): dropped;
 * anything else (a different trunk, other image keys): ``ValueError`` naming
   the tensor, before anything is changed.
@@ -87,7 +88,7 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
             out[name] = t.clone()
             report["kept"].append(name)
         elif s is None:
-            if not name.endswith("goal_scale"):
+            if not name.endswith("goal_scale") and not _is_mover_head(name):
                 raise ValueError(f"--init-from {where}: it has no tensor {name!r} (shape {tuple(t.shape)}); "
                                  f"its networks differ from this run's")
             out[name] = t.clone()
@@ -126,14 +127,20 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
             raise ValueError(f"--init-from {where}: tensor {name!r} has shape {tuple(s.shape)} there and "
                              f"{tuple(t.shape)} here; its networks differ from this run's")
     unused = sorted(set(source) - set(target))
-    report["dropped"] += [n for n in unused if n.endswith(DELTA_GAIN)]  # a delta source into raw frames
-    unused = [n for n in unused if not n.endswith(DELTA_GAIN)]
+    # A delta source into raw frames; a source's auxiliary mover head into a run without one.
+    report["dropped"] += [n for n in unused if n.endswith(DELTA_GAIN) or _is_mover_head(n)]
+    unused = [n for n in unused if not (n.endswith(DELTA_GAIN) or _is_mover_head(n))]
     if narrowed:  # a goal-conditioned source narrowed to a goal-blind run: its goal buffers have no use here
         report["dropped"] += [n for n in unused if n.endswith("goal_scale")]
         unused = [n for n in unused if n not in report["dropped"]]
     if unused:
         raise ValueError(f"--init-from {where}: tensors {unused[:4]} have no place in this run's networks")
     return out, report
+
+
+def _is_mover_head(name: str) -> bool:
+    """The auxiliary mover head's tensors (``NetworkConfig.mover_head``): kept fresh in a target, dropped from a source."""
+    return name.startswith("policy.mover_head.")
 
 
 def _delta_gain(conv1_name: str, state: dict[str, torch.Tensor]) -> float | None:

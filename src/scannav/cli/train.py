@@ -30,7 +30,9 @@ weights start at zero). ``--frame-delta`` (with ``--frame-stack``) feeds the
 networks each older frame as its difference from the newest
 (``NetworkConfig.frame_delta``): the same policies, but motion filters that
 Adam trains at the rate of the others (``--frame-delta-gain G``: G times
-that rate); exports take raw frames as before.
+that rate); exports take raw frames as before. ``--mover-aux C`` adds an
+auxiliary head that predicts which way the nearest moving wall or net moves
+(privileged labels, :mod:`scannav.agent.mover_labels`), weighted C in the loss.
 """
 
 from __future__ import annotations
@@ -69,6 +71,12 @@ def register(sub) -> None:
                    help="anneal the learning rate linearly from --lr to 0 at --total-steps (as CleanRL): a "
                         "fine-tune that ends on a settled policy; a resume must pass the run's --total-steps to "
                         "keep the schedule")
+    t.add_argument("--mover-aux", type=float, default=None, metavar="C",
+                   help="add an auxiliary head to the policy that predicts which way the nearest moving wall or net "
+                        "moves (body frame, privileged labels, never an input) and C x its squared error to the "
+                        "PPO loss, so the trunk learns to see motion (use with --frame-stack; default: off)")
+    t.add_argument("--mover-aux-range", type=float, default=None, metavar="M",
+                   help="with --mover-aux: label only states within M metres of a mover's surface (default: 5)")
     t.add_argument("--imitate", type=float, default=0.0, metavar="C",
                    help="add C x ||mean action - privileged route follower's action||^2 to the PPO loss, the "
                         "follower queried at every state the policy visits (DAgger-style labels, never executed; "
@@ -170,6 +178,8 @@ def register(sub) -> None:
 
 def build_train_config(args):
     """TrainConfig from the CLI arguments."""
+    import dataclasses
+
     from ..agent.config import PPOConfig, TrainConfig
 
     ppo = PPOConfig(rollout_mode=args.rollout, horizon_steps=args.horizon, update_epochs=args.epochs,
@@ -182,17 +192,34 @@ def build_train_config(args):
                     gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
-    extra = {}
+    extra, net = {}, {}
     gain = getattr(args, "frame_delta_gain", None)
     if gain is not None and not getattr(args, "frame_delta", False):
         raise ValueError("--frame-delta-gain needs --frame-delta (it scales the frame differences)")
     if getattr(args, "frame_delta", False):  # only when given: other runs' configs stay exactly as before
-        from ..agent.config import NetworkConfig
-
         if (getattr(args, "frame_stack", None) or 1) < 2:
             raise ValueError("--frame-delta needs --frame-stack K with K >= 2 (it differences the older frames)")
+        net.update(frame_delta=True, frame_delta_gain=1.0 if gain is None else gain)
+    mover_aux, mover_range = getattr(args, "mover_aux", None), getattr(args, "mover_aux_range", None)
+    if mover_range is not None and mover_aux is None:
+        raise ValueError("--mover-aux-range needs --mover-aux C")
+    if mover_aux is not None:
+        if not mover_aux > 0:
+            raise ValueError(f"--mover-aux must be a weight > 0, got {mover_aux}")
+        if args.backend == "ray":
+            raise ValueError("--mover-aux needs --backend local: the labels read the vector env's movers in the "
+                             "learner's process, and Ray's rollout workers do not label their rollouts")
+        net["mover_head"] = True
         try:
-            extra["network"] = NetworkConfig(frame_delta=True, frame_delta_gain=1.0 if gain is None else gain)
+            ppo = dataclasses.replace(ppo, mover_aux_coef=mover_aux,
+                                      **({} if mover_range is None else {"mover_aux_range_m": mover_range}))
+        except ValueError as e:
+            raise ValueError(f"--mover-aux-range: {e}") from e
+    if net:
+        from ..agent.config import NetworkConfig
+
+        try:
+            extra["network"] = NetworkConfig(**net)
         except ValueError as e:
             raise ValueError(f"--frame-delta-gain: {e}") from e
     return TrainConfig(seed=args.seed, total_env_steps=args.total_steps, bf16=args.bf16, **extra,
@@ -296,6 +323,8 @@ def cmd_train(args) -> int:
     if args.resume:
         if args.goal_obs or any(getattr(args, f) is not None for f in GOAL_FLAGS + ("goal_anywhere_prob",)):
             raise ValueError("--goal-obs and the goal options belong to a fresh run; --resume keeps the run's own")
+        if getattr(args, "mover_aux", None) is not None or getattr(args, "mover_aux_range", None) is not None:
+            raise ValueError("--mover-aux and --mover-aux-range belong to a fresh run; --resume keeps the run's own")
         if getattr(args, "frame_stack", None) is not None or getattr(args, "frame_delta", False) or \
                 getattr(args, "frame_delta_gain", None) is not None:
             raise ValueError("--frame-stack, --frame-delta and --frame-delta-gain belong to a fresh run; --resume "
