@@ -56,6 +56,12 @@ OBS_KEYS = ("rgb", "depth")
 
 LOG_2PI = math.log(2.0 * math.pi)
 
+MOVER_HEAD_GAIN = 10.0
+"""The auxiliary mover head's output is this times its linear map (``NetworkConfig.mover_head``). Adam steps each
+weight by about the learning rate, and a fine-tune's rate (3e-5) would take hundreds of updates to fit a fresh
+head; the gain makes the head learn 10x as fast as the trunk it reads, as ``frame_delta_gain`` does for motion
+filters."""
+
 
 Normalised = torch.Tensor | tuple[torch.Tensor, torch.Tensor]
 """What :class:`ObsPreprocessor` gives: the image tensor (B, C, H, W), or (image, goal (B, 4)) with a goal."""
@@ -287,11 +293,12 @@ class PolicyNet(nn.Module):
         self.mover_head: nn.Linear | None = None
         """``NetworkConfig.mover_head``: hidden units -> the nearest mover's body-frame direction of motion (3),
         an auxiliary prediction (:mod:`scannav.agent.mover_labels`); None (and absent from the state_dict) otherwise.
-        Initialised inside a forked RNG, so that every other layer's initialisation draws are unchanged."""
+        Initialised inside a forked RNG, so that every other layer's initialisation draws are unchanged. Its
+        prediction is :data:`MOVER_HEAD_GAIN` times its linear map, initialised 1 / that smaller."""
         if cfg.mover_head:
             with torch.random.fork_rng(devices=[]):
                 self.mover_head = nn.Linear(cfg.hidden_units, MOVER_LABEL_DIM)
-                _init_linear(self.mover_head, 1.0)
+                _init_linear(self.mover_head, 1.0 / MOVER_HEAD_GAIN)
 
     def forward(self, obs: dict[str, torch.Tensor] | Normalised) -> torch.Tensor:
         """``obs`` is the raw dict, or :attr:`pre`'s output (the PPO update normalises once)."""
@@ -302,7 +309,7 @@ class PolicyNet(nn.Module):
         if self.mover_head is None:
             raise ValueError("PolicyNet.mean_and_mover: this network has no mover head (NetworkConfig.mover_head)")
         features = _trunk_features(self.pre, self.trunk, obs)
-        return self.mean_head(features), self.mover_head(features)
+        return self.mean_head(features), MOVER_HEAD_GAIN * self.mover_head(features)
 
 
 class ValueNet(nn.Module):
