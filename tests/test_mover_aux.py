@@ -18,7 +18,7 @@ import torch
 from scannav import runs
 from scannav.agent.config import NetworkConfig, PPOConfig, TrainConfig
 from scannav.agent.inference import load_policy
-from scannav.agent.mover_labels import MoverLabeler, nearest_mover_direction
+from scannav.agent.mover_labels import MoverLabeler, visible_mover_direction
 from scannav.agent.networks import ActorCritic, obs_to_torch
 from scannav.agent.ppo import mover_aux_loss, ppo_update
 from scannav.agent.rollout import RolloutCollector
@@ -28,6 +28,7 @@ from scannav.env.config import EnvConfig
 from scannav.env.procgen_env import ProcgenEnvConfig, ProcgenVectorEnv
 from scannav.env.scan_env import make_spaces
 from scannav.env.vector_env import ScanNavVectorEnv
+from scannav.sensors.camera import Camera
 from scannav.world.course_yaml import load_course
 from scannav.world.world import WorldBatch, WorldConfig
 
@@ -39,49 +40,64 @@ def _world(n: int) -> WorldBatch:
     return WorldBatch(load_course("dynamic"), WorldConfig(), n)
 
 
-def test_label_is_the_wall_direction_in_the_body_frame():
-    w = _world(3)
-    # moving_wall_1: a 0.2 x 4.5 x 4 m box at x = 19.5, sliding along world y, s0 = -2.25, direction +1.
-    w.reset(0, [17.5, 0.0, 2.0], 0.0, None)
-    w.reset(1, [17.5, 0.0, 2.0], math.pi / 2, None)
-    w.reset(2, [17.5, 0.0, 2.0], 0.0, None)
-    w.mover_dir[2, 0] = -1.0
-    lab0, w0 = nearest_mover_direction(w, 0, 5.0)
-    lab1, w1 = nearest_mover_direction(w, 1, 5.0)
-    lab2, _ = nearest_mover_direction(w, 2, 5.0)
-    assert w0 == w1 == 1.0
-    np.testing.assert_allclose(lab0, [0.0, 1.0, 0.0], atol=1e-6)   # yaw 0: world +y is body +y (left)
-    np.testing.assert_allclose(lab1, [1.0, 0.0, 0.0], atol=1e-6)   # yaw 90 deg: world +y is body +x (ahead)
-    np.testing.assert_allclose(lab2, [0.0, -1.0, 0.0], atol=1e-6)  # moving the other way
+def _labels(world: WorldBatch, range_m: float = 5.0) -> list[tuple[np.ndarray, float]]:
+    """Each drone's label from its own camera frame's primitive ids."""
+    camera = Camera(world.course.geometry, EnvConfig().world.camera)
+    ids = world.render(camera, with_ids=True).prim_id
+    return [visible_mover_direction(world, i, ids[i], range_m) for i in range(world.n)]
+
+
+def test_label_is_the_direction_of_the_wall_in_view_in_the_body_frame():
+    w = _world(4)
+    # moving_wall_1: a 0.2 x 4.5 x 4 m box at x = 19.5 sliding along world y, s0 = -2.25 (it spans y -4.5..0),
+    # direction +1; moving_wall_2 at x = 24.5, s0 = +2.25 (y 0..4.5).
+    w.reset(0, [17.5, 0.0, 2.0], 0.0, None)              # facing +x: wall 1 ahead, 1.9 m
+    w.reset(1, [17.5, 1.5, 2.0], -math.pi / 4, None)     # facing +x -y at 45 deg: wall 1 ahead
+    w.reset(2, [17.5, 0.0, 2.0], math.pi, None)          # facing -x: wall 1, the nearest mover, behind
+    w.reset(3, [23.0, 0.0, 2.0], 0.0, None)              # past wall 1 and a window wall: wall 2 ahead
+    w.mover_dir[3, 1] = -1.0
+    (l0, w0), (l1, w1), (_, w2), (l3, w3) = _labels(w)
+    assert (w0, w1, w2, w3) == (1.0, 1.0, 0.0, 1.0)
+    np.testing.assert_allclose(l0, [0.0, 1.0, 0.0], atol=1e-6)   # yaw 0: world +y is body +y (left)
+    s = math.sqrt(0.5)  # yaw -45 deg: body x = (s, -s, 0), body y = (s, s, 0) in the world
+    np.testing.assert_allclose(l1, [-s, s, 0.0], atol=1e-6)
+    np.testing.assert_allclose(l3, [0.0, -1.0, 0.0], atol=1e-6)  # wall 2's reversed direction, not wall 1's
+    w.mover_dir[0, 0] = -1.0
+    np.testing.assert_allclose(_labels(w)[0][0], [0.0, -1.0, 0.0], atol=1e-6)
 
 
 def test_label_of_a_rising_net_and_of_states_far_from_movers():
     w = _world(2)
     w.reset(0, [36.0, 0.0, 2.5], 0.0, None)  # moving_net_1 at x = 37.5 rises along world z
-    w.reset(1, [3.0, 0.0, 2.0], 0.0, None)   # the course start: 16 m from the first wall
-    lab, weight = nearest_mover_direction(w, 0, 5.0)
+    w.reset(1, [3.0, 0.0, 2.0], 0.0, None)   # the course start, 16 m before the first wall
+    (lab, weight), (lab1, weight1) = _labels(w)
     assert weight == 1.0
     np.testing.assert_allclose(lab, [0.0, 0.0, 1.0], atol=1e-6)
-    lab, weight = nearest_mover_direction(w, 1, 5.0)
-    assert weight == 0.0 and not lab.any()
+    assert weight1 == 0.0 and not lab1.any()
     static = WorldBatch(load_course("static"), WorldConfig(), 1)
-    assert nearest_mover_direction(static, 0, 100.0)[1] == 0.0
+    assert _labels(static, 100.0)[0][1] == 0.0
+    assert visible_mover_direction(w, 0, np.full((64, 64), -1), 5.0)[1] == 0.0
 
 
 def test_labeler_reads_single_and_multi_course_vector_envs():
     env = ScanNavVectorEnv("dynamic", num_envs=3)
     env.reset(seed=0)
-    lab = MoverLabeler(env, 50.0)
+    w = env.task.world
+    for i, pos in enumerate(([17.5, 0.0, 2.0], [36.0, 0.0, 2.5], [3.0, 0.0, 2.0])):
+        w.reset(i, pos, 0.0, None)
+    lab = MoverLabeler(env, 5.0)
     labels, weights = lab()
-    assert labels.shape == (3, 3) and weights.shape == (3,) and weights.min() == 1.0  # 50 m: every state
-    for i in range(3):
-        np.testing.assert_array_equal(labels[i], nearest_mover_direction(env.task.world, i, 50.0)[0])
-    np.testing.assert_allclose(np.linalg.norm(labels, axis=1), 1.0, atol=1e-5)
-    assert lab.take_counts() == {"labels": 3, "labelled": 3} and lab.take_counts()["labels"] == 0
+    assert labels.shape == (3, 3) and weights.tolist() == [1.0, 1.0, 0.0]
+    for i, (want, _) in enumerate(_labels(w)):
+        np.testing.assert_array_equal(labels[i], want)
+    assert lab.take_counts() == {"labels": 3, "labelled": 2} and lab.take_counts()["labels"] == 0
     pv = ProcgenVectorEnv(2, EnvConfig(), ProcgenEnvConfig(pool_size=2, mix_courses=("dynamic",), mix_prob=1.0))
     pv.reset(seed=1)
-    labels, weights = MoverLabeler(pv, 100.0)()
+    for i in range(2):
+        pv.task.tasks[i].world.reset(0, [17.5, 0.0, 2.0], 0.0, None)
+    labels, weights = MoverLabeler(pv, 5.0)()
     assert labels.shape == (2, 3) and weights.tolist() == [1.0, 1.0]
+    np.testing.assert_allclose(np.abs(labels[:, 1]), 1.0, atol=1e-6)  # the wall's axis is world y: body y at yaw 0
     with pytest.raises(ValueError, match="native scannav vector env"):
         MoverLabeler(object(), 5.0)
     with pytest.raises(ValueError, match="range_m"):

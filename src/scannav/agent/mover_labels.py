@@ -12,11 +12,15 @@ privileged simulator state, used only in training; the policy still acts on RGB-
 vector) alone, and the head is not exported.
 
 The label of a state is the unit vector ``R_world_body^T (axis_j dir_j)`` (body frame FLU: x forward,
-y left, z up) of the mover j whose surface is nearest the drone centre (the signed distance to its
-primitives at their current offsets, :func:`scannav.world.distance.primitive_sdf`), with weight 1 where
-that distance is at most ``range_m``, and the zero vector with weight 0 elsewhere (no mover near, or none
-in the course). ``dir_j`` is the direction of the mover's next travel, which is the direction it moved
-during the last action except at a turnaround at the end of its travel.
+y left, z up) of the mover j that covers the most pixels of the drone's current camera frame (a privileged
+render of primitive ids), with weight 1 where it covers at least :data:`MIN_PIXELS` pixels and its surface
+lies within ``range_m`` of the drone centre (the signed distance to its primitives at their current offsets,
+:func:`scannav.world.distance.primitive_sdf`), and the zero vector with weight 0 elsewhere (no mover in view
+or near, or none in the course). The first version labelled the mover nearest the drone in any direction:
+past a wall that is the wall behind, which no frame shows, and a probe fitted its labels no better than
+their mean on held-out states (reports/notes.md, "Auxiliary mover task"). ``dir_j`` is the direction of the
+mover's next travel, which is the direction it moved during the last action except at a turnaround at the
+end of its travel.
 """
 
 from __future__ import annotations
@@ -27,23 +31,36 @@ MOVER_LABEL_DIM = 3
 """Entries of a label: the body-frame unit direction of motion (x forward, y left, z up)."""
 
 
-def nearest_mover_direction(world, index: int, range_m: float) -> tuple[np.ndarray, float]:
-    """(label (3,) float32, weight 0 or 1) of drone ``index`` of a :class:`~scannav.world.world.WorldBatch`."""
+MIN_PIXELS = 16
+"""Least pixels of the 64 x 64 frame a mover must cover for its state to be labelled."""
+
+
+def visible_mover_direction(world, index: int, prim_id: np.ndarray, range_m: float) -> tuple[np.ndarray, float]:
+    """(label (3,) float32, weight 0 or 1) of drone ``index`` of a :class:`~scannav.world.world.WorldBatch`,
+    whose camera frame shows primitive ids ``prim_id`` (H, W) (-1: nothing hit)."""
     # Imported here: the networks read MOVER_LABEL_DIM, and they must import without the world's numba kernels.
     from ..world.distance import primitive_sdf
     from ..world.motion import mover_offsets_m
 
     table = world.movers
+    none = np.zeros(MOVER_LABEL_DIM, np.float32), 0.0
     if table.m == 0:
-        return np.zeros(MOVER_LABEL_DIM, np.float32), 0.0
+        return none
     geometry = world.course.geometry
-    prims = np.flatnonzero(geometry.mover >= 0)
+    ids = np.asarray(prim_id).reshape(-1)
+    seen = geometry.mover[ids[ids >= 0]]
+    seen = seen[seen >= 0]
+    if len(seen) < MIN_PIXELS:
+        return none
+    counts = np.bincount(seen, minlength=table.m)
+    j = int(np.argmax(counts))
+    if counts[j] < MIN_PIXELS:
+        return none
+    prims = np.flatnonzero(geometry.mover == j)
     pos = np.asarray(world.pos_world_m[index], dtype=np.float64)
-    d = primitive_sdf(geometry, pos[None], mover_offsets_m(table, world.mover_s_m[index]), prims)[0]  # (K,)
-    k = int(np.argmin(d))
-    if not d[k] <= range_m:
-        return np.zeros(MOVER_LABEL_DIM, np.float32), 0.0
-    j = int(geometry.mover[prims[k]])
+    d = primitive_sdf(geometry, pos[None], mover_offsets_m(table, world.mover_s_m[index]), prims)[0]
+    if not float(d.min()) <= range_m:
+        return none
     v_world = table.axis[j] * float(world.mover_dir[index, j])
     return (world.rot_world_body[index].T @ v_world).astype(np.float32), 1.0
 
@@ -54,7 +71,8 @@ class MoverLabeler:
     :class:`~scannav.env.procgen_env.ProcgenVectorEnv` whose sub-envs each fly their own course).
 
     Read after every step, before the next: the labels belong to the observations that step returned, as
-    :class:`~scannav.agent.teacher.RouteTeacher`'s do.
+    :class:`~scannav.agent.teacher.RouteTeacher`'s do. Each sub-env with movers costs one extra camera render
+    (of primitive ids) per step.
     """
 
     def __init__(self, envs, range_m: float) -> None:
@@ -73,9 +91,20 @@ class MoverLabeler:
         task = self.envs.task
         out = np.zeros((self.num_envs, MOVER_LABEL_DIM), np.float32)
         weight = np.zeros(self.num_envs, np.float32)
-        for i in range(self.num_envs):
-            world, j = (task.tasks[i].world, 0) if self._multi else (task.world, i)
-            out[i], weight[i] = nearest_mover_direction(world, j, self.range_m)
+        if self._multi:  # one course per sub-env: each sub-task renders its own drone
+            for i in range(self.num_envs):
+                sub = task.tasks[i]
+                if sub.world.movers.m == 0:
+                    continue
+                w = sub.world
+                ids = sub.camera.render_one(w.pos_world_m[0], w.rot_world_body[0], w.mover_offsets_m()[0],
+                                            with_ids=True).prim_id[0]
+                out[i], weight[i] = visible_mover_direction(w, 0, ids, self.range_m)
+        elif task.world.movers.m:
+            w = task.world
+            ids = task.camera.render(w.pos_world_m, w.rot_world_body, w.mover_offsets_m(), with_ids=True).prim_id
+            for i in range(self.num_envs):
+                out[i], weight[i] = visible_mover_direction(w, i, ids[i], self.range_m)
         self.counts["labels"] += self.num_envs
         self.counts["labelled"] += int(weight.sum())
         return out, weight
