@@ -1,4 +1,4 @@
-"""Privileged auxiliary labels: which way the nearest moving wall or net moves, in the body frame.
+"""Privileged auxiliary labels: which way the moving wall or net in view moves, in the body frame.
 
 Beyond the paper. Moving walls and nets end most of the navigator's failures on generated courses
 (REPORT.md), and one RGB-D frame cannot show which way they move (§4.1, §6: they move at constant
@@ -7,7 +7,7 @@ direction mattered is the -1 of a collision, and in 250k steps the older frame's
 (reports/notes.md). An auxiliary task gives that signal directly, as UNREAL's auxiliary tasks (Jaderberg
 et al. 2017) and the depth-prediction losses of navigation agents (Mirowski et al. 2017) do: a linear head
 on the policy trunk's hidden units (``NetworkConfig.mover_head``) predicts the direction of motion of the
-nearest mover, and ``PPOConfig.mover_aux_coef`` weighs its squared error in the PPO loss. The label is
+mover in view, and ``PPOConfig.mover_aux_coef`` weighs its squared error in the PPO loss. The label is
 privileged simulator state, used only in training; the policy still acts on RGB-D (and a navigator's goal
 vector) alone, and the head is not exported.
 

@@ -291,7 +291,7 @@ class PolicyNet(nn.Module):
         _init_linear(self.mean_head, 0.01)
         self.log_std = nn.Parameter(torch.full((action_dim,), float(cfg.init_log_std)))
         self.mover_head: nn.Linear | None = None
-        """``NetworkConfig.mover_head``: hidden units -> the nearest mover's body-frame direction of motion (3),
+        """``NetworkConfig.mover_head``: hidden units -> the body-frame direction of motion (3) of the mover in view,
         an auxiliary prediction (:mod:`scannav.agent.mover_labels`); None (and absent from the state_dict) otherwise.
         Initialised inside a forked RNG, so that every other layer's initialisation draws are unchanged. Its
         prediction is :data:`MOVER_HEAD_GAIN` times its linear map, initialised 1 / that smaller."""

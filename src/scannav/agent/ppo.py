@@ -77,7 +77,7 @@ class PPOBatch:
     teacher_weights: torch.Tensor | None = None
     """Each label's weight, (B,) (None: all 1)."""
     mover_labels: torch.Tensor | None = None
-    """The nearest mover's body-frame direction of motion at each state, (B, 3) (None: no auxiliary labels)."""
+    """The body-frame direction of motion of the mover in view at each state, (B, 3) (None: no auxiliary labels)."""
     mover_weights: torch.Tensor | None = None
     """1 where a state has a mover label, else 0, (B,)."""
 

@@ -107,7 +107,7 @@ class Rollout:
     teacher_weights: torch.Tensor | None = None
     """(T, N) each label's weight in the imitation loss (1, or 0 where the teacher does not intervene)."""
     mover_labels: torch.Tensor | None = None
-    """(T, N, 3) the nearest mover's body-frame direction of motion at each observation (None: no labeler)."""
+    """(T, N, 3) the body-frame direction of motion of the mover in view at each observation (None: no labeler)."""
     mover_weights: torch.Tensor | None = None
     """(T, N) 1 where a mover was within range of the drone, else 0."""
 

@@ -31,7 +31,7 @@ networks each older frame as its difference from the newest
 (``NetworkConfig.frame_delta``): the same policies, but motion filters that
 Adam trains at the rate of the others (``--frame-delta-gain G``: G times
 that rate); exports take raw frames as before. ``--mover-aux C`` adds an
-auxiliary head that predicts which way the nearest moving wall or net moves
+auxiliary head that predicts which way the moving wall or net in view moves
 (privileged labels, :mod:`scannav.agent.mover_labels`), weighted C in the loss.
 """
 
@@ -72,8 +72,8 @@ def register(sub) -> None:
                         "fine-tune that ends on a settled policy; a resume must pass the run's --total-steps to "
                         "keep the schedule")
     t.add_argument("--mover-aux", type=float, default=None, metavar="C",
-                   help="add an auxiliary head to the policy that predicts which way the nearest moving wall or net "
-                        "moves (body frame, privileged labels, never an input) and C x its squared error to the "
+                   help="add an auxiliary head to the policy that predicts which way the moving wall or net filling "
+                        "most of the view moves (body frame, privileged labels, never an input) and C x its squared error to the "
                         "PPO loss, so the trunk learns to see motion (use with --frame-stack; default: off)")
     t.add_argument("--mover-aux-range", type=float, default=None, metavar="M",
                    help="with --mover-aux: label only states within M metres of a mover's surface (default: 5)")
