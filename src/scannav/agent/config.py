@@ -70,8 +70,8 @@ class NetworkConfig:
     effective learning rate g times the others' (their weights start at 0, so g does not change a warm start)."""
     mover_head: bool = False
     """An auxiliary linear head on the policy trunk's hidden units that predicts which way the moving wall or net
-    filling most of the view moves, as a unit vector in the body frame (FLU; :mod:`scannav.agent.mover_labels`). Trained only with
-    ``PPOConfig.mover_aux_coef`` > 0; never used to act and not exported (beyond the paper)."""
+    filling most of the view moves, as a unit vector in the body frame (FLU; :mod:`scannav.agent.mover_labels`).
+    Trained only with ``PPOConfig.mover_aux_coef`` > 0; never used to act and not exported (beyond the paper)."""
 
     def __post_init__(self) -> None:
         for name in ("conv1_channels", "conv1_kernel", "conv1_stride", "conv2_channels", "conv2_kernel",
@@ -150,10 +150,12 @@ class PPOConfig:
     mover_aux_coef: float = 0.0
     """c_mv, weight of the auxiliary mover loss c_mv · mean over labelled states of ||h(s) - u(s)||^2, where h is
     the policy's ``mover_head`` and u the privileged unit direction of motion of the mover covering the most
-    pixels of the current frame, within ``mover_aux_range_m`` (body frame; :mod:`scannav.agent.mover_labels`). It shapes the policy trunk's features
-    to tell which way walls and nets move; 0 (default) is the paper's loss (needs ``NetworkConfig.mover_head``)."""
+    pixels of the current frame, within ``mover_aux_range_m`` (body frame; :mod:`scannav.agent.mover_labels`). It
+    shapes the policy trunk's features to tell which way walls and nets move; 0 (default) is the paper's loss
+    (needs ``NetworkConfig.mover_head``)."""
     mover_aux_range_m: float = 5.0
-    """A state is labelled only where a mover's surface lies within this distance of the drone centre, metres."""
+    """A state is labelled only where the surface of the mover in view lies within this distance of the drone
+    centre, metres."""
 
     def __post_init__(self) -> None:
         if self.rollout_mode not in ROLLOUT_MODES:

@@ -17,10 +17,10 @@ render of primitive ids), with weight 1 where it covers at least :data:`MIN_PIXE
 lies within ``range_m`` of the drone centre (the signed distance to its primitives at their current offsets,
 :func:`scannav.world.distance.primitive_sdf`), and the zero vector with weight 0 elsewhere (no mover in view
 or near, or none in the course). The first version labelled the mover nearest the drone in any direction:
-past a wall that is the wall behind, which no frame shows, and a probe fitted its labels no better than
-their mean on held-out states (reports/notes.md, "Auxiliary mover task"). ``dir_j`` is the direction of the
-mover's next travel, which is the direction it moved during the last action except at a turnaround at the
-end of its travel.
+past a wall that is the wall behind, which no frame shows (reports/notes.md, "Frame differences and an
+auxiliary mover task", has what each version measured). ``dir_j`` is the direction of the mover's next
+travel, which is the direction it moved during the last action except at a turnaround at the end of its
+travel.
 """
 
 from __future__ import annotations
@@ -50,8 +50,6 @@ def visible_mover_direction(world, index: int, prim_id: np.ndarray, range_m: flo
     ids = np.asarray(prim_id).reshape(-1)
     seen = geometry.mover[ids[ids >= 0]]
     seen = seen[seen >= 0]
-    if len(seen) < MIN_PIXELS:
-        return none
     counts = np.bincount(seen, minlength=table.m)
     j = int(np.argmax(counts))
     if counts[j] < MIN_PIXELS:
@@ -85,7 +83,8 @@ class MoverLabeler:
         self.envs, self.num_envs, self.range_m = envs, int(envs.num_envs), float(range_m)
         self._multi = hasattr(task, "tasks")
         self.counts = {"labels": 0, "labelled": 0}
-        """States seen, and those within range of a mover (weight 1), since :meth:`take_counts` last ran."""
+        """States seen, and those labelled (a mover in view within range: weight 1), since :meth:`take_counts`
+        last ran."""
 
     def __call__(self) -> tuple[np.ndarray, np.ndarray]:
         task = self.envs.task

@@ -167,14 +167,7 @@ def delta_to_raw_conv1(weight: torch.Tensor, keys: tuple[str, ...], k: int, gain
     that act the same: W_a x_0 + sum_j D_j g (x_0 - x_j) = (W_a + g sum_j D_j) x_0 - sum_j g D_j x_j (the
     convolution is linear; the bias is unchanged). Layout per key, rgb then depth: k frames of its per-frame
     channels, newest first."""
-    w, at = weight.clone(), 0
-    for key in keys:
-        per = FRAME_CHANNELS[key]
-        older = weight[:, at + per:at + per * k] * gain
-        w[:, at:at + per] = weight[:, at:at + per] + older.reshape(older.shape[0], k - 1, per, *older.shape[2:]).sum(1)
-        w[:, at + per:at + per * k] = -older
-        at += per * k
-    return w
+    return _move_older_frames(weight, keys, k, scale_in=gain, scale_out=1.0)
 
 
 def raw_to_delta_conv1(weight: torch.Tensor, keys: tuple[str, ...], k: int, gain: float = 1.0) -> torch.Tensor:
@@ -182,12 +175,19 @@ def raw_to_delta_conv1(weight: torch.Tensor, keys: tuple[str, ...], k: int, gain
     that act the same (D_j = -W_j / g, W_a = W_0 + sum_j W_j)."""
     if not gain > 0:
         raise ValueError(f"frame-delta gain must be > 0, got {gain}")
+    return _move_older_frames(weight, keys, k, scale_in=1.0, scale_out=1.0 / gain)
+
+
+def _move_older_frames(weight: torch.Tensor, keys: tuple[str, ...], k: int, scale_in: float, scale_out: float
+                       ) -> torch.Tensor:
+    """Both conversions: with a_j = scale_in w_j for each older frame j, the newest frame's weights become
+    w_0 + sum_j a_j and frame j's become -scale_out a_j, per image key in the layout of :func:`delta_to_raw_conv1`."""
     w, at = weight.clone(), 0
     for key in keys:
         per = FRAME_CHANNELS[key]
-        older = weight[:, at + per:at + per * k]
+        older = weight[:, at + per:at + per * k] * scale_in
         w[:, at:at + per] = weight[:, at:at + per] + older.reshape(older.shape[0], k - 1, per, *older.shape[2:]).sum(1)
-        w[:, at + per:at + per * k] = -older / gain
+        w[:, at + per:at + per * k] = -older * scale_out
         at += per * k
     return w
 

@@ -109,7 +109,7 @@ class Rollout:
     mover_labels: torch.Tensor | None = None
     """(T, N, 3) the body-frame direction of motion of the mover in view at each observation (None: no labeler)."""
     mover_weights: torch.Tensor | None = None
-    """(T, N) 1 where a mover was within range of the drone, else 0."""
+    """(T, N) 1 where a mover was in view and within range of the drone (a label), else 0."""
 
     def to_batch(self, gamma: float, lam: float) -> PPOBatch:
         """GAE over the rollout, then flatten the valid steps into a :class:`PPOBatch`."""

@@ -73,8 +73,8 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
     (fc layers whose image columns were copied), ``narrowed`` (fc layers whose goal columns were dropped),
     ``folded`` (their biases, which took in :data:`BLIND_GOAL`'s response), ``stacked`` (first convolutions
     of a frame stack from a single-frame source), ``swapped`` (first convolutions converted between raw frames
-    and frame differences), ``kept`` (target-only) and ``dropped`` (source-only goal buffers and frame-delta
-    markers).
+    and frame differences), ``kept`` (target-only) and ``dropped`` (source-only goal buffers, frame-delta
+    gains and mover heads).
 
     ``layout``: the target's (image keys, frames per key), needed only to convert a first convolution between
     the two frame encodings (ValueError if it is needed and not given).
@@ -139,7 +139,8 @@ def warm_start_state(target: dict[str, torch.Tensor], source: dict[str, torch.Te
 
 
 def _is_mover_head(name: str) -> bool:
-    """The auxiliary mover head's tensors (``NetworkConfig.mover_head``): kept fresh in a target, dropped from a source."""
+    """The auxiliary mover head's tensors (``NetworkConfig.mover_head``): kept fresh in a target, dropped from a
+    source."""
     return name.startswith("policy.mover_head.")
 
 

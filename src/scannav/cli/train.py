@@ -73,10 +73,11 @@ def register(sub) -> None:
                         "keep the schedule")
     t.add_argument("--mover-aux", type=float, default=None, metavar="C",
                    help="add an auxiliary head to the policy that predicts which way the moving wall or net filling "
-                        "most of the view moves (body frame, privileged labels, never an input) and C x its squared error to the "
-                        "PPO loss, so the trunk learns to see motion (use with --frame-stack; default: off)")
+                        "most of the view moves (body frame, privileged labels, never an input) and C x its squared "
+                        "error to the PPO loss, so the trunk learns to see motion (use with --frame-stack; default: off)")
     t.add_argument("--mover-aux-range", type=float, default=None, metavar="M",
-                   help="with --mover-aux: label only states within M metres of a mover's surface (default: 5)")
+                   help="with --mover-aux: label only states within M metres of the surface of the mover in view "
+                        "(default: 5)")
     t.add_argument("--imitate", type=float, default=0.0, metavar="C",
                    help="add C x ||mean action - privileged route follower's action||^2 to the PPO loss, the "
                         "follower queried at every state the policy visits (DAgger-style labels, never executed; "
