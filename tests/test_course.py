@@ -6,6 +6,7 @@ import copy
 import itertools
 import math
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,8 @@ import yaml
 
 from scannav.world import primitives as P
 from scannav.world.course import Course
-from scannav.world.course_yaml import CourseError, list_courses, load_course, mover_offsets_m
+from scannav.world.course_yaml import (EXAMPLES_DIR, CourseError, example_courses, list_courses, load_course,
+                                      mover_offsets_m)
 from scannav.world.distance import polyline_clearance, signed_distance
 from scannav.world.geometry import (KIND_BOX, KIND_CYL, SEM_CEILING, SEM_FLOOR, SEM_GOAL, SEM_OBSTACLE, TEX_GOAL_H,
                                     Geometry)
@@ -21,6 +23,9 @@ from scannav.world.geometry import (KIND_BOX, KIND_CYL, SEM_CEILING, SEM_FLOOR, 
 DRONE_RADIUS_M = 0.33
 ROUTE_CLEARANCE_M = 0.45
 SHIPPED = ["corridor", "dynamic", "slalom", "static", "tiny", "unknown"]
+EXAMPLES = [str(p) for p in example_courses()]
+"""The hand-written example courses (docs/course_format.md), loaded by path."""
+EXAMPLE_NAMES = ["forest", "lturn", "mezzanine", "movers", "pipe", "reverse", "windows"]
 
 
 @lru_cache(maxsize=None)
@@ -72,7 +77,38 @@ def test_shipped_course_is_flyable(name):
     assert c.start.yaw_rad == 0.0
 
 
-@pytest.mark.parametrize("name", SHIPPED)
+def test_example_courses_are_all_there():
+    """The examples the docs list are the files in EXAMPLES_DIR (docs/course_format.md names each), and
+    list_courses() keeps to the shipped courses."""
+    assert [Path(p).stem for p in EXAMPLES] == EXAMPLE_NAMES
+    assert list_courses() == SHIPPED
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "course_format.md").read_text()
+    assert f"`{EXAMPLES_DIR.relative_to(Path(__file__).resolve().parents[1]).as_posix()}/`" in doc
+    for stem in EXAMPLE_NAMES:
+        assert f"`{stem}.yaml`" in doc, stem
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[Path(p).stem for p in EXAMPLES])
+def test_example_course_is_flyable(path):
+    """A hand-written example keeps the shipped courses' 0.45 m route clearance (exact SDF, movers at s0), its
+    start is free at every combination of mover limits, and the privileged route follower (waiting for movers)
+    reaches its goal without ground-truth contact."""
+    from course_helpers import fly_oracle, oracle_step_budget
+
+    c = course(path)
+    assert c.name == f"example_{Path(path).stem}"
+    assert c.start.region.contains(c.route_m[0]) and c.goal.region.contains(c.route_m[-1])
+    dmin, at, _, prim = polyline_clearance(c.geometry, c.route_m, 0.01, s0_offsets(c))
+    assert dmin - 0.005 >= ROUTE_CLEARANCE_M, (at, c.geometry.names[prim], dmin)
+    limits = [(m.s_min_m, m.s0_m, m.s_max_m) for m in c.movers]
+    for s in itertools.product(*limits) if limits else [None]:
+        off = mover_offsets_m(c.movers, np.array(s)) if limits else None
+        assert sdf(c.geometry, c.start.region.center_m, off)[0] >= ROUTE_CLEARANCE_M
+    ok, why = fly_oracle(c, oracle_step_budget(c))
+    assert ok, why
+
+
+@pytest.mark.parametrize("name", SHIPPED + EXAMPLES, ids=SHIPPED + [Path(p).stem for p in EXAMPLES])
 def test_areas_ordered_along_route(name):
     c = course(name)
     assert len(c.areas) >= 2
@@ -88,7 +124,7 @@ def test_areas_ordered_along_route(name):
     assert c.areas[-1].region.contains(c.goal.region.center_m)
 
 
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", SHIPPED + EXAMPLES, ids=SHIPPED + [Path(p).stem for p in EXAMPLES])
 def test_goal_sign_faces_goal_region(name):
     g = course(name).geometry
     goal = course(name).goal.region

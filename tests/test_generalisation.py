@@ -34,6 +34,10 @@ from scannav.reproduce.report import generalisation as RG
 from scannav.reproduce.report.build import SECTIONS, ReportConfig
 
 EPISODES = 2
+EXAMPLE_NAMES = ["forest", "lturn", "mezzanine", "movers", "pipe", "reverse", "windows"]
+"""The hand-written example courses (scannav.world.course_yaml.example_courses), one row each."""
+N_EXAMPLES = len(EXAMPLE_NAMES)
+EXAMPLE_LABELS = [f"example: {n}.yaml" for n in EXAMPLE_NAMES]
 NET = NetworkConfig(conv1_channels=4, conv2_channels=8, hidden_units=32)
 ISSUE_KINECT = NoiseConfig(enabled=True, disparity_fb_px_m=43.5, depth_dropout_prob=0.05, rgb_noise_std=6,
                            rgb_brightness_jitter=0.2)
@@ -132,12 +136,14 @@ def test_rows_flown(flown):
     rows, seen = flown
     labels = [s.label for s in G.default_specs(EPISODES) if not s.needs_goal]
     assert labels == ["unknown", "procgen d=0.5", "procgen d=1.0", "procgen hall d=0.5", "static", "dynamic",
-                      "static, mirrored", "dynamic, mirrored"]
+                      "static, mirrored", "dynamic, mirrored"] + EXAMPLE_LABELS
     assert [(r.spec.label, r.noise) for r in rows] == [(lb, n) for lb in labels for n in ("off", "kinect")]
     for r in rows:
-        assert r.result.episodes == EPISODES and r.controller == "general" == r.result.controller
+        # The example rows fly a fifth of the episodes, at least one.
+        want = 1 if r.spec.label.startswith(G.EXAMPLE_LABEL) else EPISODES
+        assert r.result.episodes == want and r.controller == "general" == r.result.controller
         assert r.noise_config == G.NOISE_PROFILES[r.noise] and r.contact_successes == []
-        assert len(r.records) == EPISODES
+        assert len(r.records) == want
         for k, e in enumerate(r.result.per_episode):
             assert e["seed"] == k and {"end_route_s_m", "end_route_frac", "end_area", "end_pos_world_m"} <= set(e)
             if r.spec.procgen:
@@ -149,7 +155,7 @@ def test_rows_flown(flown):
     kinect = [cfg.noise for _, cfg, _ in seen if cfg.noise.enabled]
     assert kinect and all(n == ISSUE_KINECT for n in kinect)
     flown_names = {name for name, _, _ in seen}
-    assert {"unknown", "static", "dynamic"} <= flown_names
+    assert {"unknown", "static", "dynamic"} | {f"example_{n}" for n in EXAMPLE_NAMES} <= flown_names
     assert sum(name.startswith("procgen_s") for name, cfg, _ in seen if cfg.noise.enabled) == 3 * EPISODES
     assert all("waypoint_count" not in e for r in rows for e in r.result.per_episode)
     # The noise changed what the policy saw: the paths differ.
@@ -210,7 +216,7 @@ def test_section_without_general(flown, tmp_path):
     assert body[0][:2] == ["general", "not shipped yet (no general.onnx or general.pt in pol)"]
     assert body[1][:2] == ["navigator", "not shipped yet (no navigator.onnx or navigator.pt in pol)"]
     specialist = [ln for ln in body[2:]]
-    assert len(specialist) == 2 * 8 * 2  # 2 policies x 8 course sets x 2 noise profiles
+    assert len(specialist) == 2 * (8 + N_EXAMPLES) * 2  # 2 policies x (8 course sets + examples) x 2 noise profiles
     assert {ln[2] for ln in specialist} == {"off", "kinect"}
     assert [ln[1] for ln in specialist[:16:2]] == ["unknown", "procgen d=0.5", "procgen d=1.0", "procgen hall d=0.5",
                                                    "static", "dynamic", "static, mirrored", "dynamic, mirrored"]
@@ -235,12 +241,12 @@ def test_section_with_general(flown, tmp_path):
                                        tmp_path, SECTIONS[1]))
     body = _table_lines(md)[2:]
     general = [ln for ln in body if ln[0] == "general"]
-    assert len(general) == 16 and len(body) == 49  # + the navigator's "not shipped yet" line
-    # The one-hall and mirrored rows have no target (issue 14 sets none for them).
+    assert len(general) == 2 * (8 + N_EXAMPLES) and len(body) == 3 * 2 * (8 + N_EXAMPLES) + 1  # + the navigator's line
+    # The one-hall, mirrored and example rows have no target (issue 14 sets none for them).
     assert [ln[5] for ln in general if ln[2] == "off"] == [">= 50%", ">= 80%", ">= 60%", "-", ">= 90%", ">= 80%",
-                                                           "-", "-"]
+                                                           "-", "-"] + ["-"] * N_EXAMPLES
     assert [ln[5] for ln in general if ln[2] == "kinect"] == [">= 0.9 x off"] * 3 + ["-"] + \
-        [">= 0.9 x off"] * 2 + ["-", "-"]
+        [">= 0.9 x off"] * 2 + ["-", "-"] + ["-"] * N_EXAMPLES
     assert re.search(r"\d+ of 10 general-policy targets met", md)
     assert "| Courses | general (off / Kinect) | static (off / Kinect) | dynamic (off / Kinect) |" in md
     assert "- general: flown from `general.onnx`; trained on general (unknown is zero-shot); goal-blind;" in md
@@ -268,10 +274,11 @@ def test_loading_lists_a_missing_general(tmp_path):
     static = loaded[2][0]
     assert static.path.name == "static.pt" and static.trained_on == "static" and static.zero_shot is True
     assert static.goal_input is False and loaded[1][0].goal_input is None
-    # The goal-blind static policy flies 8 of the 10 rows (not the two waypoint rows).
-    assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * 8 * EPISODES * 2
+    # The goal-blind static policy flies 8 of the 10 rows (not the two waypoint rows) and the example rows, one
+    # episode each at EPISODES = 2.
+    assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * (8 * EPISODES + N_EXAMPLES) * 2
     assert RG.episodes_to_fly(loaded + [(RG.PolicyFlights("navigator", Path("n.pt")), _goal_policy())],
-                              G.default_specs(EPISODES)) == (8 + 9) * EPISODES * 2
+                              G.default_specs(EPISODES)) == ((8 + 9) * EPISODES + 2 * N_EXAMPLES) * 2
     # The .onnx is preferred where both are shipped (the held-out courses are flown with the .onnx).
     (tmp_path / "static.onnx").write_bytes(b"")
     assert RG.policy_file("static", tmp_path).name == "static.onnx" and RG.policy_file("general", tmp_path) is None
@@ -297,9 +304,9 @@ def test_waypoint_specs_are_validated():
     specs = {s.label: s for s in G.default_specs(EPISODES)}
     assert list(specs) == ["unknown", "unknown, 5 m waypoints", "unknown, final goal only", "procgen d=0.5",
                            "procgen d=1.0", "procgen hall d=0.5", "static", "dynamic", "static, mirrored",
-                           "dynamic, mirrored"]
-    assert [s.mirrored for s in specs.values()] == [False] * 8 + [True] * 2
-    assert [s.hall for s in specs.values()] == [False] * 5 + [True] + [False] * 4
+                           "dynamic, mirrored"] + EXAMPLE_LABELS
+    assert [s.mirrored for s in specs.values()] == [False] * 8 + [True] * 2 + [False] * N_EXAMPLES
+    assert [s.hall for s in specs.values()] == [False] * 5 + [True] + [False] * (4 + N_EXAMPLES)
     wp, final, plain = specs[G.UNKNOWN_WAYPOINTS], specs[G.UNKNOWN_FINAL_GOAL], specs["unknown"]
     assert wp.waypoint_spacing_m == 5.0 and wp.spacing_m() == 5.0 and wp.needs_goal and wp.course == "unknown"
     assert final.final_goal_only and final.spacing_m() == G.FINAL_GOAL_ONLY_SPACING_M and final.needs_goal
@@ -332,7 +339,7 @@ def test_goal_blind_policy_skips_the_waypoint_rows():
     assert not G.has_goal_input(blind) and G.has_goal_input(_goal_policy())
     assert [s.label for s in G.specs_for(blind, specs)] == ["unknown", "procgen d=0.5", "procgen d=1.0",
                                                            "procgen hall d=0.5", "static", "dynamic",
-                                                           "static, mirrored", "dynamic, mirrored"]
+                                                           "static, mirrored", "dynamic, mirrored"] + EXAMPLE_LABELS
     assert [s.label for s in G.specs_for(_goal_policy(), specs)] == [s.label for s in specs[1:]]
     goal_rows = [s for s in specs if s.needs_goal]
     with pytest.raises(ValueError, match="flies none of the specs"):
@@ -346,7 +353,8 @@ def test_goal_policy_flies_the_waypoint_rows(flown_nav):
     labels = [s.label for s in G.default_specs(EPISODES)][1:]  # all but the goal-blind "unknown"
     assert [(r.spec.label, r.noise) for r in rows] == [(lb, n) for lb in labels for n in ("off", "kinect")]
     for r in rows:
-        assert r.result.episodes == EPISODES and r.controller == "navigator" and r.contact_successes == []
+        want = 1 if r.spec.label in EXAMPLE_LABELS else EPISODES
+        assert r.result.episodes == want and r.controller == "navigator" and r.contact_successes == []
         for e in r.result.per_episode:
             assert 1 <= e["waypoint_count"] and 0 <= e["waypoints_reached"] <= e["waypoint_count"]
     # Every env had the goal input with the policy's own reach radius and goal noise, and the Kinect rows'
@@ -407,7 +415,7 @@ def test_section_with_navigator(flown, flown_nav, tmp_path):
     assert [(ln[1], ln[2]) for ln in nav] == [(s.label, n) for s in G.default_specs(EPISODES)[1:]
                                               for n in ("off", "kinect")]
     assert [ln[5] for ln in nav if ln[2] == "off"] == [">= 90%", "-", ">= 95%", ">= 85%", "-", ">= 95%", ">= 90%",
-                                                       "-", "-"]
+                                                       "-", "-"] + ["-"] * N_EXAMPLES
     assert all(ln[5] == ln[6] == "-" for ln in nav if ln[2] == "kinect")
     assert all(ln[6] in ("met", "not met") for ln in nav if ln[2] == "off" and ln[5] != "-")
     assert re.search(r"\d+ of 5 navigator targets met \(issue 17", md)

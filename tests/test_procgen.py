@@ -11,19 +11,18 @@ import numpy as np
 import pytest
 import yaml
 
-from scannav.config import WorldConfig
 from scannav.env.config import EnvConfig
 from scannav.env.procgen_env import (CourseStream, ProcgenEnv, ProcgenEnvConfig, ProcgenVectorEnv,
                                      TEST_SEED_BASE)
 from scannav.env.starts import StartConfig
-from scannav.eval.scripted import MoverAwareFollower
 from scannav.world.course_yaml import load_course
 from scannav.world.distance import polyline_clearance
 from scannav.world.geometry import TEX_GOAL_H
 from scannav.world.motion import MoverTable, mover_offsets_m
 from scannav.world.procgen import (ALL_MODULES, ProcgenConfig, ProcgenError, generate_course,
                                    generate_course_dict)
-from scannav.world.world import WorldBatch
+
+from course_helpers import fly_oracle, oracle_step_budget
 
 N_SEEDS = 300
 DIFFICULTIES = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -75,29 +74,13 @@ def test_vocabulary_is_used(courses):
     assert n_prims[1.0] > 1.5 * n_prims[0.0], n_prims
 
 
-def _fly_oracle(course, max_steps: int) -> tuple[bool, str]:
-    """Ground-truth flight of the route follower (mover-aware): (reached the goal without contact, why not)."""
-    world = WorldBatch(course, WorldConfig(), 1)
-    world.reset(0, course.start.region.center_m, course.start.yaw_rad, None)
-    pilot = MoverAwareFollower(course, world, WorldConfig().flight)
-    lo, hi = np.asarray(course.goal.region.lo_m), np.asarray(course.goal.region.hi_m)
-    for _ in range(max_steps):
-        res = world.step(pilot.act_pose(world.pos_world_m[0], float(world.yaw_rad[0]))[None])
-        if res.crashed[0]:
-            return False, f"contact at {world.pos_world_m[0].round(2)}"
-        if np.all(world.pos_world_m[0] >= lo) and np.all(world.pos_world_m[0] <= hi):
-            return True, ""
-    return False, "time out"
-
-
 @pytest.mark.slow
 def test_scripted_route_follower_flies_at_least_95_percent(courses):
     """The privileged oracle (pure pursuit on the route, waiting for movers) reaches the goal on >= 95% of
     the 300 courses with no ground-truth contact; measured: 300/300."""
     fails = []
     for c in courses:
-        length = float(np.linalg.norm(np.diff(c.route_m, axis=0), axis=1).sum())
-        ok, why = _fly_oracle(c, int(4 * length / 0.6) + 200)
+        ok, why = fly_oracle(c, oracle_step_budget(c))
         if not ok:
             fails.append((c.name, why))
     assert len(fails) <= 0.05 * len(courses), fails

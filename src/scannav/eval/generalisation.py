@@ -67,6 +67,11 @@ spacing; one longer than any course route makes :func:`~scannav.env.goal.route_w
 centre alone (and :func:`fly_spec` checks that it did)."""
 ROW_WAYPOINT_SPACING_M = 5.0
 """Spacing of the default specs' "unknown, N m waypoints" row (issue 17: waypoints every 5 m of the route)."""
+EXAMPLE_EPISODES_DIVISOR = 5
+"""An example-course row flies ``episodes // 5`` episodes (at least 1): seven hand-written courses whose only
+randomness is the movers' phase and the camera noise, so a fifth of the other rows' episodes tells them apart."""
+EXAMPLE_LABEL = "example: "
+"""Label prefix of the hand-written example courses' rows ("example: forest.yaml")."""
 
 
 @dataclass(frozen=True)
@@ -192,7 +197,14 @@ def default_specs(episodes: int = 100) -> tuple[CourseSpec, ...]:
     with the final goal only; they fly the test courses, static and dynamic with their own waypoint spacing.
     Test courses at difficulty 0.5 laid out as one hall (``ProcgenConfig.hall_prob``, the paper's layout), no
     target. Then static and dynamic mirrored (y -> -y): built from the same elements as the courses the
-    specialists learned, but with every turn the other way, so they tell a learned route from learned seeing."""
+    specialists learned, but with every turn the other way, so they tell a learned route from learned seeing.
+    Last, one row per hand-written example course (:func:`~scannav.world.course_yaml.example_courses`), written
+    in the course format as a user would and in no training recipe, each with ``episodes //``
+    :data:`EXAMPLE_EPISODES_DIVISOR` episodes (at least 1)."""
+    from ..world.course_yaml import example_courses
+
+    examples = tuple(CourseSpec(f"{EXAMPLE_LABEL}{p.name}", course=str(p),
+                                episodes=max(1, episodes // EXAMPLE_EPISODES_DIVISOR)) for p in example_courses())
     return (CourseSpec("unknown", course="unknown", episodes=episodes, goal_input=False),
             CourseSpec(UNKNOWN_WAYPOINTS, course="unknown", episodes=episodes,
                        waypoint_spacing_m=ROW_WAYPOINT_SPACING_M),
@@ -203,7 +215,7 @@ def default_specs(episodes: int = 100) -> tuple[CourseSpec, ...]:
             CourseSpec("static", course="static", episodes=episodes),
             CourseSpec("dynamic", course="dynamic", episodes=episodes),
             CourseSpec("static, mirrored", course="static", episodes=episodes, mirrored=True),
-            CourseSpec("dynamic, mirrored", course="dynamic", episodes=episodes, mirrored=True))
+            CourseSpec("dynamic, mirrored", course="dynamic", episodes=episodes, mirrored=True)) + examples
 
 
 def training_seed_range() -> range:

@@ -31,6 +31,9 @@ from .distance import polyline_clearance, signed_distance
 from .geometry import Geometry, PrimitiveRow
 
 COURSES_DIR = Path(__file__).resolve().parent / "courses"
+EXAMPLES_DIR = COURSES_DIR / "examples"
+"""Hand-written example courses (docs/course_format.md, "Example courses"): loaded by path, not in
+:func:`list_courses`, and in no training recipe."""
 """Where the shipped courses live."""
 
 _TOP_KEYS = {"name", "description", "include", "bounds", "elements", "movers", "areas", "start", "goal", "route"}
@@ -41,6 +44,11 @@ _ROUTE_SPACING_M = 0.02
 def list_courses() -> list[str]:
     """Names of the shipped courses (``load_course(name)`` loads each)."""
     return sorted(p.stem for p in COURSES_DIR.glob("*.yaml"))
+
+
+def example_courses() -> list[Path]:
+    """Paths of the hand-written example courses in :data:`EXAMPLES_DIR`, sorted by name."""
+    return sorted(EXAMPLES_DIR.glob("*.yaml"))
 
 
 def course_path(name_or_path: str | Path, relative_to: Path | None = None) -> Path:

@@ -4,7 +4,8 @@ Rows (:func:`scannav.eval.generalisation.default_specs`): the unknown course
 (zero-shot), 100 generated test courses at difficulty 0.5 and 100 at 1.0
 (generator seeds from ``TEST_SEED_BASE`` = 10**6 up, disjoint from every
 training stream), 100 test courses at difficulty 0.5 laid out as one hall (the
-paper's layout; no target), static and dynamic; each flown from the course start,
+paper's layout; no target), static and dynamic, their mirror images, and the hand-written example
+courses (a fifth of the episodes each); each flown from the course start,
 deterministically, with noise off and with the Kinect-like profile. The
 goal-conditioned navigator (issue 17) flies the test courses, static and
 dynamic too, and the unknown course in two rows of its own: waypoints every
@@ -32,6 +33,7 @@ from typing import Sequence
 
 from ...eval.generalisation import (KINECT_NOISE, NOISE_PROFILES, UNKNOWN_FINAL_GOAL, UNKNOWN_WAYPOINTS, CourseSpec,
                                     GeneralisationRow, failure_ends)
+from ...world.course_yaml import EXAMPLES_DIR
 
 POLICIES = ("general", "navigator", "static", "dynamic")
 """Policies of the section, in table order: the generalist, the goal-conditioned navigator, then the
@@ -332,7 +334,8 @@ def section_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpe
             row = (f"{s.label}: {s.episodes} generated test courses at difficulty {s.difficulty:.1f}, one "
                    f"episode each (generator seeds {s.seed_base}..{s.seed_base + s.episodes - 1})")
         else:
-            where = f"the `{s.course}` course"
+            where = (f"the hand-written example course `{Path(s.course).name}`"
+                     if Path(s.course).parent == EXAMPLES_DIR else f"the `{s.course}` course")
             if s.mirrored:
                 where = "the mirror image (y -> -y) of " + where
             row = f"{s.label}: {s.episodes} episodes on {where} (seeds 0..{s.episodes - 1})"
