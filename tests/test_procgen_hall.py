@@ -16,7 +16,8 @@ from scannav.env.procgen_env import ProcgenEnvConfig
 from scannav.world.course_yaml import load_course
 from scannav.world.procgen import (HALL_HALF_M, TOPOLOGY_MODULES, ProcgenConfig, ProcgenError, generate_course,
                                    generate_course_dict)
-from test_procgen import _fly_oracle
+
+from course_helpers import fly_oracle, oracle_step_budget
 
 HALL = ProcgenConfig(hall_prob=1.0)
 DIFFICULTIES = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -64,8 +65,7 @@ def test_hall_courses_validate_and_the_route_follower_flies_them():
     for k, doc in enumerate(_hall_docs(30, first=700)):
         c = generate_course(700 + k, DIFFICULTIES[k % 5], HALL)
         assert c.name == doc["name"] and len(c.areas) == len(doc["areas"])
-        length = float(np.linalg.norm(np.diff(c.route_m, axis=0), axis=1).sum())
-        ok, why = _fly_oracle(c, int(4 * length / 0.6) + 200)
+        ok, why = fly_oracle(c, oracle_step_budget(c))
         if not ok:
             fails.append((c.name, why))
     assert len(fails) <= 1, fails
