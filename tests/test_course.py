@@ -26,6 +26,7 @@ SHIPPED = ["corridor", "dynamic", "slalom", "static", "tiny", "unknown"]
 EXAMPLES = [str(p) for p in example_courses()]
 """The hand-written example courses (docs/course_format.md), loaded by path."""
 EXAMPLE_NAMES = ["forest", "lturn", "mezzanine", "movers", "pipe", "reverse", "windows"]
+EXAMPLE_IDS = [Path(p).stem for p in EXAMPLES]
 
 
 @lru_cache(maxsize=None)
@@ -55,32 +56,36 @@ def test_list_courses():
     assert set(SHIPPED) <= set(list_courses())
 
 
-@pytest.mark.parametrize("name", SHIPPED)
-def test_shipped_course_is_flyable(name):
-    c = course(name)
-    assert c.name == name and c.source.endswith(f"{name}.yaml")
+def _assert_flyable(c: Course) -> None:
+    """The route runs from the start region to the goal region inside the bounds and keeps >= 0.45 m from
+    everything (exact SDF, movers at s0); the start centre is free at every combination of mover limits; the
+    regions lie inside the bounds."""
     b = c.bounds
-    # Route: starts in the start region, ends in the goal region, stays >= 0.45 m from everything.
     assert c.start.region.contains(c.route_m[0]) and c.goal.region.contains(c.route_m[-1])
     spacing = 0.01  # the SDF is 1-Lipschitz: the true minimum is at most spacing/2 lower
     dmin, at, _, prim = polyline_clearance(c.geometry, c.route_m, spacing, s0_offsets(c))
     assert dmin - spacing / 2 >= ROUTE_CLEARANCE_M, (at, c.geometry.names[prim], dmin)
     assert np.all(c.route_m >= np.array(b.lo_m)) and np.all(c.route_m <= np.array(b.hi_m))
-    # Start centre free for every combination of mover limits.
     limits = [(m.s_min_m, m.s0_m, m.s_max_m) for m in c.movers]
     for s in itertools.product(*limits) if limits else [None]:
         off = mover_offsets_m(c.movers, np.array(s)) if limits else None
         assert sdf(c.geometry, c.start.region.center_m, off)[0] >= ROUTE_CLEARANCE_M
-    # Regions inside the bounds.
     for r in [c.goal.region, c.start.region, *[a.region for a in c.areas]]:
         assert np.all(np.array(r.lo_m) >= np.array(b.lo_m)) and np.all(np.array(r.hi_m) <= np.array(b.hi_m))
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_course_is_flyable(name):
+    c = course(name)
+    assert c.name == name and c.source.endswith(f"{name}.yaml")
+    _assert_flyable(c)
     assert c.start.yaw_rad == 0.0
 
 
 def test_example_courses_are_all_there():
     """The examples the docs list are the files in EXAMPLES_DIR (docs/course_format.md names each), and
     list_courses() keeps to the shipped courses."""
-    assert [Path(p).stem for p in EXAMPLES] == EXAMPLE_NAMES
+    assert EXAMPLE_IDS == EXAMPLE_NAMES
     assert list_courses() == SHIPPED
     doc = (Path(__file__).resolve().parents[1] / "docs" / "course_format.md").read_text()
     assert f"`{EXAMPLES_DIR.relative_to(Path(__file__).resolve().parents[1]).as_posix()}/`" in doc
@@ -88,7 +93,7 @@ def test_example_courses_are_all_there():
         assert f"`{stem}.yaml`" in doc, stem
 
 
-@pytest.mark.parametrize("path", EXAMPLES, ids=[Path(p).stem for p in EXAMPLES])
+@pytest.mark.parametrize("path", EXAMPLES, ids=EXAMPLE_IDS)
 def test_example_course_is_flyable(path):
     """A hand-written example keeps the shipped courses' 0.45 m route clearance (exact SDF, movers at s0), its
     start is free at every combination of mover limits, and the privileged route follower (waiting for movers)
@@ -97,18 +102,12 @@ def test_example_course_is_flyable(path):
 
     c = course(path)
     assert c.name == f"example_{Path(path).stem}"
-    assert c.start.region.contains(c.route_m[0]) and c.goal.region.contains(c.route_m[-1])
-    dmin, at, _, prim = polyline_clearance(c.geometry, c.route_m, 0.01, s0_offsets(c))
-    assert dmin - 0.005 >= ROUTE_CLEARANCE_M, (at, c.geometry.names[prim], dmin)
-    limits = [(m.s_min_m, m.s0_m, m.s_max_m) for m in c.movers]
-    for s in itertools.product(*limits) if limits else [None]:
-        off = mover_offsets_m(c.movers, np.array(s)) if limits else None
-        assert sdf(c.geometry, c.start.region.center_m, off)[0] >= ROUTE_CLEARANCE_M
+    _assert_flyable(c)
     ok, why = fly_oracle(c, oracle_step_budget(c))
     assert ok, why
 
 
-@pytest.mark.parametrize("name", SHIPPED + EXAMPLES, ids=SHIPPED + [Path(p).stem for p in EXAMPLES])
+@pytest.mark.parametrize("name", SHIPPED + EXAMPLES, ids=SHIPPED + EXAMPLE_IDS)
 def test_areas_ordered_along_route(name):
     c = course(name)
     assert len(c.areas) >= 2
@@ -124,7 +123,7 @@ def test_areas_ordered_along_route(name):
     assert c.areas[-1].region.contains(c.goal.region.center_m)
 
 
-@pytest.mark.parametrize("name", SHIPPED + EXAMPLES, ids=SHIPPED + [Path(p).stem for p in EXAMPLES])
+@pytest.mark.parametrize("name", SHIPPED + EXAMPLES, ids=SHIPPED + EXAMPLE_IDS)
 def test_goal_sign_faces_goal_region(name):
     g = course(name).geometry
     goal = course(name).goal.region

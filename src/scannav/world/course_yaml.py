@@ -31,10 +31,10 @@ from .distance import polyline_clearance, signed_distance
 from .geometry import Geometry, PrimitiveRow
 
 COURSES_DIR = Path(__file__).resolve().parent / "courses"
+"""Where the shipped courses live."""
 EXAMPLES_DIR = COURSES_DIR / "examples"
 """Hand-written example courses (docs/course_format.md, "Example courses"): loaded by path, not in
 :func:`list_courses`, and in no training recipe."""
-"""Where the shipped courses live."""
 
 _TOP_KEYS = {"name", "description", "include", "bounds", "elements", "movers", "areas", "start", "goal", "route"}
 _REQUIRED_TOP = ("name", "bounds", "elements", "areas", "start", "goal", "route")

@@ -4,7 +4,7 @@
 # its clearance with every mover at s0.
 # Units: metres, degrees.
 name: example_movers
-description: Trees, a sliding wall, a rising net, a window wall and a faster sliding wall in a 40 m hall.
+description: Trees, a sliding wall, a rising net, a window wall and a slower sliding wall in a 40 m hall.
 bounds: {lo: [0.0, -4.5, 0.0], hi: [40.0, 4.5, 4.0]}
 elements:
   - {type: floor}
