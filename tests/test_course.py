@@ -160,7 +160,10 @@ def test_dynamic_includes_static_and_movers_stay_in_hall():
     np.testing.assert_array_equal(d.geometry.center_m[:n], s.geometry.center_m)
     np.testing.assert_array_equal(d.geometry.half_m[:n], s.geometry.half_m)
     assert d.geometry.names[:n] == s.geometry.names and np.all(d.geometry.mover[:n] == -1)
-    np.testing.assert_array_equal(d.route_m, s.route_m)
+    # Its own route: the static one, except between the trees and the pipe and over the nets (the movers).
+    same = lambda r: r[(r[:, 0] < 17.9) | ((r[:, 0] > 25.4) & (r[:, 0] < 35.8)) | (r[:, 0] > 44.1)]
+    np.testing.assert_array_equal(same(d.route_m), same(s.route_m))
+    assert not np.array_equal(d.route_m, s.route_m)
     assert [m.name for m in d.movers] == ["moving_wall_1", "moving_wall_2", "moving_net_1", "moving_net_2"]
     g, b = d.geometry, d.bounds
     for j, m in enumerate(d.movers):

@@ -382,6 +382,21 @@ def test_goal_policy_flies_the_waypoint_rows(flown_nav):
     assert all(e["waypoint_count"] == 1 for e in by[(G.UNKNOWN_FINAL_GOAL, "kinect")].result.per_episode)
 
 
+def test_a_row_spacing_replaces_a_policys_spacing_range():
+    """A policy trained on randomised spacings flies a row's fixed spacing, and its own range elsewhere."""
+    import dataclasses
+
+    pol = _goal_policy()
+    ranged = EnvConfig(obs_mode="depth", goal_obs=True,
+                       goal=dataclasses.replace(GOAL_CFG, waypoint_spacing_m=2.0, waypoint_spacing_max_m=5.0))
+    pol.run_config = {"env": config_to_dict(ranged)}
+    spec = next(s for s in G.default_specs(1) if s.label == G.UNKNOWN_WAYPOINTS)
+    cfg = G.generalisation_env_config(pol, G.NOISE_OFF, spec=spec)
+    assert (cfg.goal.waypoint_spacing_m, cfg.goal.waypoint_spacing_max_m) == (5.0, None)
+    own = G.generalisation_env_config(pol, G.NOISE_OFF)
+    assert (own.goal.waypoint_spacing_m, own.goal.waypoint_spacing_max_m) == (2.0, 5.0)
+
+
 def test_waypoints_advance_along_a_row():
     """The 5 m row's env advances its target as the drone passes its waypoints (a drone put onto them)."""
     spec = next(s for s in G.default_specs(1) if s.label == G.UNKNOWN_WAYPOINTS)

@@ -259,6 +259,17 @@ def test_cli_train_goal_obs_export_and_eval(tmp_path, capsys):
     assert cli_main(["train", "--course", "tiny", "--goal-obs", "--waypoint-spacing", "0", "--name", "y",
                      "--runs-dir", rd]) == 2
     assert "waypoint_spacing_m must be > 0" in capsys.readouterr().err
+    # A spacing range: the run records it, and a range that ends below its start is refused by name.
+    assert cli_main(["train", "--course", "tiny", "--obs", "depth", "--envs", "2", "--horizon", "16", "--threads", "1",
+                     "--no-progress", "--total-steps", "32", "--goal-obs", "--waypoint-spacing", "2",
+                     "--waypoint-spacing-max", "4", "--name", "rng", "--runs-dir", rd]) == 0
+    goal = runs.read_run_config(tmp_path / "runs" / "rng")["env"]["goal"]
+    assert (goal["waypoint_spacing_m"], goal["waypoint_spacing_max_m"]) == (2.0, 4.0)
+    capsys.readouterr()
+    assert cli_main(["train", "--course", "tiny", "--goal-obs", "--waypoint-spacing", "3", "--waypoint-spacing-max",
+                     "2", "--name", "z", "--runs-dir", rd]) == 2
+    assert "waypoint_spacing_max_m must be None or a finite number >= waypoint_spacing_m" in capsys.readouterr().err
+    assert not (tmp_path / "runs" / "z").exists()  # refused before anything was written
     json.dumps(cfg)  # config.json stays plain JSON
 
 

@@ -156,6 +156,41 @@ def test_default_waypoints_follow_the_route_from_the_first_one_ahead_of_the_star
                               np.linalg.norm(wps[k - 1] - info["pos_world_m"]) <= 1.0)
 
 
+def test_randomised_spacing_draws_each_episodes_list_within_its_range_and_is_seeded():
+    from scannav.env.goal import route_arclength_m
+
+    cfg = EnvConfig(obs_mode="depth", goal_obs=True, start=StartConfig(mode="D"),
+                    goal=GoalConfig(waypoint_spacing_m=1.5, waypoint_spacing_max_m=4.0))
+    env, twin = ScanNavEnv("static", config=cfg), ScanNavEnv("static", config=cfg)
+    total = float(route_arclength_m(env.course.route_m)[-1])
+    counts = []
+    for seed in range(12):
+        env.reset(seed=seed)
+        twin.reset(seed=seed)
+        wps = env.task.tracker.waypoints[0]
+        np.testing.assert_array_equal(wps, twin.task.tracker.waypoints[0])  # seeded
+        np.testing.assert_allclose(wps[-1], env.course.goal.region.center_m)
+        gaps = np.linalg.norm(np.diff(wps[:-1], axis=0), axis=1)  # inner points: equal arc-length steps
+        assert len(gaps) and gaps.max() <= 4.0 + 1e-9  # a chord is never longer than its arc
+        counts.append(len(wps))
+    # Every count lies between the coarsest and the densest resampling, and the draws differ.
+    assert total / 4.0 - 1 <= min(counts) and max(counts) <= total / 1.5 + 1
+    assert len(set(counts)) >= 4
+    # The fixed default list (waypoint_spacing_m) is untouched, and a fixed config never draws.
+    fixed = ScanNavEnv("static", config=EnvConfig(obs_mode="depth", goal_obs=True, start=StartConfig(mode="D"),
+                                                  goal=GoalConfig(waypoint_spacing_m=1.5)))
+    np.testing.assert_allclose(fixed.task.default_waypoints_m, env.task.default_waypoints_m)
+    for seed in range(3):
+        fixed.reset(seed=seed)
+        np.testing.assert_array_equal(fixed.task.tracker.waypoints[0], fixed.task.default_waypoints_m)
+
+
+@pytest.mark.parametrize("lo,hi", [(5.0, 4.0), (2.0, float("nan")), (2.0, float("inf"))])
+def test_bad_spacing_range_is_refused(lo, hi):
+    with pytest.raises(ValueError, match="waypoint_spacing_max_m"):
+        GoalConfig(waypoint_spacing_m=lo, waypoint_spacing_max_m=hi)
+
+
 def _state_equal(a, b) -> bool:
     if isinstance(a, dict):
         return a.keys() == b.keys() and all(_state_equal(a[k], b[k]) for k in a)

@@ -124,6 +124,9 @@ def register(sub) -> None:
                         "distance (clipped to the camera range); the networks take it before their 256-unit layer")
     n.add_argument("--waypoint-spacing", type=float, default=None, metavar="M",
                    help="the waypoints are the course route resampled every M metres (default: 5)")
+    n.add_argument("--waypoint-spacing-max", type=float, default=None, metavar="M",
+                   help="each episode draws its spacing uniformly between --waypoint-spacing (default 5) and M "
+                        "metres, so the policy follows dense and coarse plans alike (default: a fixed spacing)")
     n.add_argument("--goal-reach-radius", type=float, default=None, metavar="M",
                    help="the target advances to the next waypoint within M metres (default: 1)")
     n.add_argument("--goal-noise", type=float, default=None, metavar="STD",
@@ -248,7 +251,7 @@ def build_procgen_config(args):
                             noise_randomisation=args.noise_dr, **optional)
 
 
-GOAL_FLAGS = ("waypoint_spacing", "goal_reach_radius", "goal_noise", "goal_distance_noise")
+GOAL_FLAGS = ("waypoint_spacing", "waypoint_spacing_max", "goal_reach_radius", "goal_noise", "goal_distance_noise")
 """The options that configure the goal observation (need ``--goal-obs``)."""
 
 
@@ -283,6 +286,8 @@ def build_env_config(args):
     kw = {}
     if args.waypoint_spacing is not None:
         kw["waypoint_spacing_m"] = args.waypoint_spacing
+    if getattr(args, "waypoint_spacing_max", None) is not None:
+        kw["waypoint_spacing_max_m"] = args.waypoint_spacing_max
     if args.goal_reach_radius is not None:
         kw["reach_radius_m"] = args.goal_reach_radius
     if args.goal_noise is not None:

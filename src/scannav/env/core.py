@@ -105,8 +105,10 @@ class TaskBatch:
         if cfg.goal_obs:
             g = cfg.goal
             self.goal_limit_m = g.distance_limit_m(cfg.world.camera.max_range_m)
+            self.route_m = np.asarray(course.route_m, dtype=np.float64)
+            self.goal_center_m = np.asarray(course.goal.region.center_m, dtype=np.float64)
             self.default_waypoints_m, self.default_waypoint_s_m = route_waypoints(
-                course.route_m, g.waypoint_spacing_m, course.goal.region.center_m)
+                self.route_m, g.waypoint_spacing_m, self.goal_center_m)
             self.tracker = WaypointTracker(n, g.reach_radius_m)
             self.goal_rngs = [np.random.default_rng([i, GOAL_RNG_TAG]) for i in range(n)]
             self.goal_vec = np.zeros((n, 4), dtype=np.float32)
@@ -179,11 +181,23 @@ class TaskBatch:
         if self.tracker is not None:
             if waypoints is None:  # RSP/CSS starts lie mid-route: skip the waypoints behind the start
                 s0 = float(self.route.project(pos)[0])
-                self.tracker.reset(i, self.default_waypoints_m, first_waypoint_ahead(self.default_waypoint_s_m, s0))
+                wps, wps_s = self.episode_default_waypoints(i)
+                self.tracker.reset(i, wps, first_waypoint_ahead(wps_s, s0))
                 self.tracker.update(self.world.pos_world_m, idx=i)
                 self.update_goal_obs(np.array([i]))
             else:
                 self.set_waypoints(i, waypoints)
+
+    def episode_default_waypoints(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Env ``i``'s default list for a new episode: (waypoints (K, 3), arc length (K,)), world frame, metres.
+
+        The course's list at ``waypoint_spacing_m``, or, with ``waypoint_spacing_max_m``, the route resampled at a
+        spacing drawn from env ``i``'s goal generator (so it is reproducible per seed and restored with it)."""
+        g = self.cfg.goal
+        if not g.randomized_spacing:
+            return self.default_waypoints_m, self.default_waypoint_s_m
+        spacing_m = float(self.goal_rngs[i].uniform(g.waypoint_spacing_m, g.waypoint_spacing_max_m))
+        return route_waypoints(self.route_m, spacing_m, self.goal_center_m)
 
     def set_waypoints(self, i: int, waypoints: np.ndarray) -> None:
         """Env ``i`` follows ``waypoints`` (K, 3) (validated) from the first on, now; its goal vector follows."""

@@ -41,6 +41,10 @@ class GoalConfig:
 
     waypoint_spacing_m: float = 5.0
     """Spacing of the default waypoint list along the course route, metres (the last point is the goal centre)."""
+    waypoint_spacing_max_m: float | None = None
+    """None: every episode's default list uses ``waypoint_spacing_m``. A number (>= ``waypoint_spacing_m``): each
+    episode draws its spacing uniformly in [``waypoint_spacing_m``, this], metres, from the env's goal generator,
+    so that a policy trained on it follows a planner's path whether it is dense or coarse (a training option)."""
     reach_radius_m: float = 1.0
     """The target advances to the next waypoint once the drone centre is within this distance, metres."""
     max_distance_m: float | None = None
@@ -53,6 +57,10 @@ class GoalConfig:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.waypoint_spacing_m) and self.waypoint_spacing_m > 0):
             raise ValueError(f"GoalConfig.waypoint_spacing_m must be > 0, got {self.waypoint_spacing_m}")
+        mx = self.waypoint_spacing_max_m
+        if mx is not None and not (np.isfinite(mx) and mx >= self.waypoint_spacing_m):
+            raise ValueError(f"GoalConfig.waypoint_spacing_max_m must be None or a finite number >= "
+                             f"waypoint_spacing_m ({self.waypoint_spacing_m:g} m), got {mx}")
         if not (np.isfinite(self.reach_radius_m) and self.reach_radius_m > 0):
             raise ValueError(f"GoalConfig.reach_radius_m must be > 0, got {self.reach_radius_m}")
         if self.max_distance_m is not None and not (np.isfinite(self.max_distance_m) and self.max_distance_m > 0):
@@ -61,6 +69,11 @@ class GoalConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"GoalConfig.{name} must be a finite number >= 0, got {v}")
+
+    @property
+    def randomized_spacing(self) -> bool:
+        """True where each episode draws its own waypoint spacing (``waypoint_spacing_max_m`` above the minimum)."""
+        return self.waypoint_spacing_max_m is not None and self.waypoint_spacing_max_m > self.waypoint_spacing_m
 
     def distance_limit_m(self, camera_max_range_m: float) -> float:
         """The distance clip in metres: ``max_distance_m`` or the camera range."""

@@ -277,7 +277,9 @@ def generalisation_env_config(policy, noise: NoiseConfig, max_steps: int | None 
                          f"{getattr(policy, 'name', 'this policy')!r} has no goal input")
     if spec is not None and spec.sets_waypoints:
         # Only the spacing changes: the reach radius, distance clip and goal noise stay the policy's own.
-        cfg = dataclasses.replace(cfg, goal=dataclasses.replace(cfg.goal, waypoint_spacing_m=spec.spacing_m()))
+        # A policy trained on randomised spacings flies the row's fixed spacing.
+        cfg = dataclasses.replace(cfg, goal=dataclasses.replace(cfg.goal, waypoint_spacing_m=spec.spacing_m(),
+                                                                waypoint_spacing_max_m=None))
     return cfg
 
 
