@@ -78,13 +78,13 @@ default ones: the bar of 12/40 fails for a policy at 50 % with a binomial probab
 100 validation courses); on static (seeds 0-19) 16/20 as ONNX, 15/20 and 17/20 as .pt (72-86 % on 50
 validation episodes): the bar of 8/20 fails at 68 % with a probability of about 0.2 %; dynamic 0/20 with all
 (no row: issue 14 asks for 8 of 10).
-Navigator (navigator-bb1 checkpoint 9, shipped 2026-12-21, seventh session) on test courses 10 / 9 / 7 / 5
-(31/40) as ONNX with both kernel sets, 32/40 as .pt: the bar of 22/40 fails for a policy at 75 % with a
-binomial probability of about 0.2 % (89 % at d=0.5 on 100 validation courses; its predecessors, navigator-ns5's
-20 and navigator-ns4's 120, flew 34/40 and 31/40). On static (seeds 0-19) 10 / 10 (20/20) with both kernel sets
-(100 % on 50 validation episodes): the bar of 16/20 fails at 95 % with a probability of about 0.3 %. On dynamic
-5 / 2 (7/20) as ONNX with both, 5/20 as .pt (24-26 % on 50 validation episodes): the bar of 1/20 fails at 24 %
-with a probability of about 0.4 %."""
+Navigator (navigator-sp1 checkpoint 48, shipped 2026-12-24, tenth session; its env config flies the route every
+2.5 m) on test courses 35/40 as ONNX with both kernel sets, 34/40 as .pt: the bar of 22/40 fails for a policy at
+75 % with a binomial probability of about 0.2 % (93 % at d=0.5 on 100 validation courses; the previous navigator,
+navigator-bb1's 9, flew 31/40). On static (seeds 0-19) 20/20 with both kernel sets and as .pt (100 % on 50
+validation episodes): the bar of 16/20 fails at 95 % with a probability of about 0.3 %. On dynamic 4/20 as ONNX
+with both kernel sets, 6/20 as .pt (48 % on 50 validation episodes): the bar of 1/20 fails at 20 % with a
+probability of about 1 %."""
 
 
 def _fly_row(pol, name, course, episodes):
