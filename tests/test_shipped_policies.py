@@ -49,6 +49,9 @@ def test_shipped_policy_loads_in_both_formats(name):
     batch = {k: v[None] for k, v in obs.items()}
     np.testing.assert_allclose(pol_onnx.act_batch(batch), pol.act_batch(batch), atol=1e-5)
     assert pol.counters["global_step"] > 0
+    if GOAL_INPUT[name]:  # the navigator flies one fixed spacing, the 2.5 m the README and env card give
+        goal = policy_env_config(pol, None, None).goal
+        assert (goal.waypoint_spacing_m, goal.waypoint_spacing_max_m) == (2.5, None)
 
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],

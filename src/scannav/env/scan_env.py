@@ -109,7 +109,10 @@ class ScanNavEnv(gym.Env):
     ``max_range_m``). The target is the next point of the episode's waypoint
     list: by default the course route resampled every ``goal.waypoint_spacing_m``
     (5.0 m) ending at the goal region's centre, from the first waypoint ahead of
-    the start; it advances once the drone is within ``goal.reach_radius_m``
+    the start (with ``goal.waypoint_spacing_max_m`` each episode draws its
+    spacing in [``waypoint_spacing_m``, ``waypoint_spacing_max_m``] from the
+    goal generator, a training option; the shipped navigator's config flies
+    2.5 m); it advances once the drone is within ``goal.reach_radius_m``
     (1.0 m) of it, and the last waypoint stays the target. Optional Gaussian
     noise (``goal.direction_noise_std``, ``goal.distance_noise_std_m``) is drawn
     from goal generators of its own, seeded with the env.
