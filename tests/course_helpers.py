@@ -1,4 +1,4 @@
-"""Test helpers shared by the course tests: a ground-truth flight of the privileged route follower."""
+"""Test helpers shared by the course and teacher tests: ground-truth flights of the privileged route follower."""
 
 from __future__ import annotations
 
@@ -9,20 +9,36 @@ from scannav.eval.scripted import MoverAwareFollower
 from scannav.world.world import WorldBatch
 
 
-def fly_oracle(course, max_steps: int) -> tuple[bool, str]:
-    """Ground-truth flight of the route follower (mover-aware) from the start centre: (reached the goal without
-    contact, why not)."""
+def fly_privileged(course, max_steps: int, act=None, rng: np.random.Generator | None = None
+                   ) -> tuple[str, np.ndarray]:
+    """Ground-truth flight from the start centre: ("ok" | "crash" | "timeout", the last position, world m).
+
+    ``act(pilot, pos_world_m, yaw_rad)`` gives each action, ``pilot`` being the course's
+    :class:`MoverAwareFollower`; None flies the follower itself (pure pursuit, waiting for movers). ``rng``
+    None: the movers start at s0; a generator: their phases are drawn first, as an episode draws them."""
     world = WorldBatch(course, WorldConfig(), 1)
-    world.reset(0, course.start.region.center_m, course.start.yaw_rad, None)
+    if rng is None:
+        world.reset(0, course.start.region.center_m, course.start.yaw_rad, None)
+    else:
+        world.randomize_movers(0, rng)
+        world.reset(0, course.start.region.center_m, course.start.yaw_rad, rng, randomize_movers=False)
     pilot = MoverAwareFollower(course, world, WorldConfig().flight)
+    act = act or (lambda p, pos, yaw: p.act_pose(pos, yaw))
     lo, hi = np.asarray(course.goal.region.lo_m), np.asarray(course.goal.region.hi_m)
     for _ in range(max_steps):
-        res = world.step(pilot.act_pose(world.pos_world_m[0], float(world.yaw_rad[0]))[None])
-        if res.crashed[0]:
-            return False, f"contact at {world.pos_world_m[0].round(2)}"
+        a = act(pilot, world.pos_world_m[0].copy(), float(world.yaw_rad[0]))
+        if world.step(np.asarray(a, dtype=np.float32)[None]).crashed[0]:
+            return "crash", world.pos_world_m[0].copy()
         if np.all(world.pos_world_m[0] >= lo) and np.all(world.pos_world_m[0] <= hi):
-            return True, ""
-    return False, "time out"
+            return "ok", world.pos_world_m[0].copy()
+    return "timeout", world.pos_world_m[0].copy()
+
+
+def fly_oracle(course, max_steps: int) -> tuple[bool, str]:
+    """Ground-truth flight of the route follower (mover-aware) from the start centre, movers at s0: (reached the
+    goal without contact, why not)."""
+    outcome, pos = fly_privileged(course, max_steps)
+    return outcome == "ok", {"ok": "", "crash": f"contact at {pos.round(2)}", "timeout": "time out"}[outcome]
 
 
 def oracle_step_budget(course) -> int:

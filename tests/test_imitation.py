@@ -383,39 +383,30 @@ def test_nearest_safe_teacher_on_generated_courses():
     assert np.mean(d_ns) < 0.85 * np.mean(d_route), (np.mean(d_ns), np.mean(d_route))
 
 
-def _teacher_flight(course, rng: np.random.Generator, max_steps: int) -> str:
-    """Fly the route follower's pursuit, corrected by the nearest-safe label wherever it is unsafe, from the start
-    centre with the movers' phases drawn as an episode draws them: "ok", "crash" or "timeout" (ground truth)."""
+def _teacher_action(pilot, pos, yaw):
+    """The route follower's pursuit, corrected by the nearest-safe label where holding it is unsafe (the
+    teacher's labels flown as a pilot)."""
     from scannav.agent.teacher import candidate_actions, held_action_clearance_m, nearest_safe_action
-    from scannav.world.world import WorldBatch
 
-    world = WorldBatch(course, WorldConfig(), 1)
-    world.randomize_movers(0, rng)
-    world.reset(0, course.start.region.center_m, course.start.yaw_rad, rng, randomize_movers=False)
-    pilot, grid = MoverAwareFollower(course, world, FLIGHT), candidate_actions()
-    lo, hi = np.asarray(course.goal.region.lo_m), np.asarray(course.goal.region.hi_m)
-    for _ in range(max_steps):
-        pos, yaw = world.pos_world_m[0].copy(), float(world.yaw_rad[0])
-        a = pilot.follower.act_pose(pos, yaw)
-        if held_action_clearance_m(pilot, pos, yaw, a, 3) < 0.45:
-            a = nearest_safe_action(pilot, pos, yaw, a, grid, 3, 0.45)
-        if world.step(np.asarray(a, np.float32)[None]).crashed[0]:
-            return "crash"
-        if np.all(world.pos_world_m[0] >= lo) and np.all(world.pos_world_m[0] <= hi):
-            return "ok"
-    return "timeout"
+    a = pilot.follower.act_pose(pos, yaw)
+    if held_action_clearance_m(pilot, pos, yaw, a, 3) < 0.45:
+        a = nearest_safe_action(pilot, pos, yaw, a, candidate_actions(), 3, 0.45)
+    return a
 
 
 def test_nearest_safe_teacher_flies_the_dynamic_course_whatever_the_movers_phase():
     """The labels on the dynamic course are worth learning: flown as a pilot, the teacher reaches the goal from
     the start with the movers' phases drawn (measured 60 of 60), where on the static course's route, which
-    crosses moving wall 1 where it is open 3 actions in 18, it waited there for good (8 of 20 reached the goal; here 2 of 8)."""
+    crosses moving wall 1 where it is open 3 actions in 18, it waited there for good (8 of 20 reached the goal;
+    here 2 of 8)."""
+    from course_helpers import fly_privileged
+
     from scannav.world.course_yaml import load_course
 
     dyn = load_course("dynamic")
     old = dataclasses.replace(dyn, route_m=load_course("static").route_m)
-    new_runs = [_teacher_flight(dyn, np.random.default_rng(k), 400) for k in range(12)]
-    old_runs = [_teacher_flight(old, np.random.default_rng(k), 400) for k in range(8)]
+    new_runs = [fly_privileged(dyn, 400, _teacher_action, np.random.default_rng(k))[0] for k in range(12)]
+    old_runs = [fly_privileged(old, 400, _teacher_action, np.random.default_rng(k))[0] for k in range(8)]
     assert new_runs.count("ok") >= 11, new_runs
     assert old_runs.count("ok") <= 6 and "timeout" in old_runs, old_runs
 
