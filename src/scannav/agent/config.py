@@ -147,6 +147,16 @@ class PPOConfig:
     for 3 actions, gains less than this route arc length (m) while the nearest-safe label gains at least twice
     that (a hover or a turn back where the way on is open; ``RouteTeacher(stall_gain_m=)``); 0 (default): unsafe
     actions only."""
+    imitation_replay_size: int = 0
+    """Labelled states (label weight > 0) of past rollouts kept for the imitation term, oldest dropped first
+    (:class:`scannav.agent.imitation_replay.LabelledReplay`); each minibatch then also adds
+    c_im · ``imitation_replay_coef`` · the mean over ``imitation_replay_batch`` of them of ||μ(s) - a_teacher(s)||^2.
+    0 (default): no replay, each label is learned from in its own update only."""
+    imitation_replay_batch: int = 64
+    """Replayed labelled states per minibatch (with ``imitation_replay_size`` > 0)."""
+    imitation_replay_coef: float = 1.0
+    """Weight of the replayed imitation term relative to c_im. It is a mean over labelled states only, so at 1 it
+    pulls about 1/(label share) times as hard as the rollout's own term, whose mean includes the unlabelled states."""
     mover_aux_coef: float = 0.0
     """c_mv, weight of the auxiliary mover loss c_mv · mean over labelled states of ||h(s) - u(s)||^2, where h is
     the policy's ``mover_head`` and u the privileged unit direction of motion of the mover covering the most
@@ -172,7 +182,8 @@ class PPOConfig:
         if not self.kl_beta_min <= self.kl_beta_init <= self.kl_beta_max:
             raise ValueError("PPOConfig: need kl_beta_min <= kl_beta_init <= kl_beta_max, got "
                              f"{self.kl_beta_min}, {self.kl_beta_init}, {self.kl_beta_max}")
-        for name in ("vf_coef", "ent_coef", "imitation_coef", "imitation_decay_steps", "mover_aux_coef"):
+        for name in ("vf_coef", "ent_coef", "imitation_coef", "imitation_decay_steps", "mover_aux_coef",
+                     "imitation_replay_size", "imitation_replay_coef"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"PPOConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.imitation_label not in IMITATION_LABELS:
@@ -185,6 +196,13 @@ class PPOConfig:
                                                      and self.imitation_label != "nearest_safe"):
             raise ValueError(f"PPOConfig.imitation_stall_gain_m must be >= 0, and > 0 needs imitation_label "
                              f"'nearest_safe'; got {self.imitation_stall_gain_m} with {self.imitation_label!r}")
+        if self.imitation_replay_batch < 1:
+            raise ValueError(f"PPOConfig.imitation_replay_batch must be >= 1, got {self.imitation_replay_batch}")
+        if self.imitation_replay_size > 0 and not self.imitation_coef > 0:
+            raise ValueError(f"PPOConfig.imitation_replay_size = {self.imitation_replay_size} needs imitation_coef > 0 "
+                             "(it replays the teacher's labels)")
+        if not math.isfinite(self.imitation_replay_coef):
+            raise ValueError(f"PPOConfig.imitation_replay_coef must be finite, got {self.imitation_replay_coef}")
         if not (math.isfinite(self.mover_aux_range_m) and self.mover_aux_range_m > 0):
             raise ValueError(f"PPOConfig.mover_aux_range_m must be a finite distance > 0, got {self.mover_aux_range_m}")
 

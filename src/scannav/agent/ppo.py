@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -32,6 +33,9 @@ from torch import nn
 
 from .config import PPOConfig
 from .networks import ActorCritic, Normalised, gaussian_entropy, gaussian_kl, gaussian_log_prob
+
+if TYPE_CHECKING:
+    from .imitation_replay import LabelledReplay
 
 
 def clipped_surrogate(ratio: torch.Tensor, advantages: torch.Tensor, clip_eps: float) -> torch.Tensor:
@@ -113,6 +117,8 @@ class UpdateStats:
     """c_im the update used."""
     mover_aux_loss: float | None = None
     """Mean :func:`mover_aux_loss` over the minibatches, whatever c_mv (None without mover labels or head)."""
+    imitation_replay_loss: float | None = None
+    """Mean :func:`imitation_loss` on the replayed labelled states over the minibatches (None without replay)."""
 
 
 def imitation_loss(mean: torch.Tensor, teacher: torch.Tensor, low: float = -1.0, high: float = 1.0,
@@ -174,9 +180,15 @@ def _normalised_once(model: ActorCritic, batch: PPOBatch) -> PPOBatch:
 
 
 def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: float,
-             cfg: PPOConfig, imitation_coef: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
+             cfg: PPOConfig, imitation_coef: float = 0.0,
+             replayed: tuple[dict[str, torch.Tensor], torch.Tensor] | None = None
+             ) -> tuple[torch.Tensor, dict[str, float]]:
     """The minibatch loss -L_CLIP + β·KL + c1·L_VF - c2·S (+ c_im·L_IM with teacher labels and
-    ``imitation_coef`` > 0) on ``batch[idx]``, and its parts as floats."""
+    ``imitation_coef`` > 0) on ``batch[idx]``, and its parts as floats.
+
+    ``replayed``: (raw observations, teacher labels) of labelled states from past rollouts
+    (:class:`~scannav.agent.imitation_replay.LabelledReplay`); adds c_im · ``cfg.imitation_replay_coef`` · their
+    mean :func:`imitation_loss`, logged as ``"imr"``."""
     obs = _index_obs(batch.obs, idx)
     aux = batch.mover_labels is not None and model.policy.mover_head is not None
     if aux:
@@ -202,6 +214,15 @@ def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: fl
         if imitation_coef > 0:
             loss = loss + imitation_coef * l_im
         im = float(l_im.detach())
+    imr = None
+    if replayed is not None:
+        r_obs, r_labels = replayed
+        r_mean = model.policy(r_obs)
+        l_imr = imitation_loss(r_mean, r_labels.to(r_mean.dtype), float(model.action_low.min()),
+                               float(model.action_high.max()))
+        if imitation_coef > 0 and cfg.imitation_replay_coef > 0:
+            loss = loss + imitation_coef * cfg.imitation_replay_coef * l_imr
+        imr = float(l_imr.detach())
     mv = None
     if aux:  # logged even at c_mv = 0: how well the trunk tells which way movers go
         l_mv = mover_aux_loss(mover_pred, batch.mover_labels[idx], batch.mover_weights[idx])
@@ -210,18 +231,20 @@ def ppo_loss(model: ActorCritic, batch: PPOBatch, idx: torch.Tensor, kl_beta: fl
         mv = float(l_mv.detach())
     with torch.no_grad():
         parts = {"pl": float(-l_clip), "vl": float(value_loss), "ent": float(entropy), "kl": float(kl),
-                 "cf": float(((ratio - 1.0).abs() > cfg.clip_eps).float().mean()), "im": im, "mv": mv}
+                 "cf": float(((ratio - 1.0).abs() > cfg.clip_eps).float().mean()), "im": im, "mv": mv, "imr": imr}
     return loss, parts
 
 
 def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOBatch, kl_beta: float,
                cfg: PPOConfig, rng: np.random.Generator, grad_scaler: torch.amp.GradScaler | None = None,
-               imitation_coef: float = 0.0) -> UpdateStats:
+               imitation_coef: float = 0.0, replay: "LabelledReplay | None" = None) -> UpdateStats:
     """Run ``cfg.update_epochs`` epochs of minibatch Adam steps; returns the stats, with the adapted β.
 
     Minibatches are shuffled with ``rng`` (the only randomness). ``grad_scaler``: loss scaling for
     float16 autocast on CUDA (the caller opens the autocast context); None for float32/bfloat16.
     ``imitation_coef``: c_im of this update (the trainer's schedule of ``cfg.imitation_coef``).
+    ``replay``: labelled states of past rollouts; while it holds any, each minibatch also regresses the policy
+    mean on ``cfg.imitation_replay_batch`` of them, drawn with ``rng`` (:func:`ppo_loss`'s ``replayed``).
     """
     n = batch.size
     if n == 0:
@@ -233,11 +256,17 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
     sums = {"pl": 0.0, "vl": 0.0, "ent": 0.0, "kl": 0.0, "cf": 0.0}
     im_sum: float | None = None
     mv_sum: float | None = None
+    imr_sum: float | None = None
+    device = next(model.policy.parameters()).device
     count = 0
     for _ in range(cfg.update_epochs):
         perm = torch.from_numpy(rng.permutation(n))
         for mb in torch.tensor_split(perm, n_mb):
-            loss, parts = ppo_loss(model, batch, mb, kl_beta, cfg, imitation_coef)
+            replayed = None
+            if replay is not None and len(replay) > 0:
+                r_obs, r_labels = replay.sample(cfg.imitation_replay_batch, rng)
+                replayed = ({k: v.to(device) for k, v in r_obs.items()}, r_labels.to(device))
+            loss, parts = ppo_loss(model, batch, mb, kl_beta, cfg, imitation_coef, replayed)
             optimizer.zero_grad(set_to_none=True)
             if grad_scaler is None:
                 loss.backward()
@@ -258,6 +287,8 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
                 im_sum = (im_sum or 0.0) + parts["im"]
             if parts["mv"] is not None:
                 mv_sum = (mv_sum or 0.0) + parts["mv"]
+            if parts["imr"] is not None:
+                imr_sum = (imr_sum or 0.0) + parts["imr"]
             count += 1
     with torch.no_grad():
         kl_mean = _batch_kl(model, batch)
@@ -270,6 +301,7 @@ def ppo_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: PPOB
         learning_rate=float(optimizer.param_groups[0]["lr"]),
         imitation_loss=None if im_sum is None else im_sum / count, imitation_coef=float(imitation_coef),
         mover_aux_loss=None if mv_sum is None else mv_sum / count,
+        imitation_replay_loss=None if imr_sum is None else imr_sum / count,
     )
 
 

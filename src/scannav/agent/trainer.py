@@ -127,6 +127,11 @@ class Trainer:
         self.collector = collector if collector is not None else RolloutCollector(
             envs, config.reward_terms, config.ppo.gamma, config.ppo.normalize_reward, teacher=teacher,
             mover_labeler=mover_labeler)
+        self.replay = None
+        if config.ppo.imitation_replay_size > 0:
+            from .imitation_replay import LabelledReplay
+
+            self.replay = LabelledReplay(config.ppo.imitation_replay_size)
         self._needs_reset_seed: int | None = int(self.rng.integers(2**31 - 1))
         self.run_dir = None if run_dir is None else Path(run_dir)
         self._writer = None
@@ -234,6 +239,10 @@ class Trainer:
         self = cls(envs, config, run_dir, run_config=run_config, extra_state_fn=extra_state_fn,
                    load_extra_state_fn=load_extra_state_fn, collector=collector, _resuming=True)
         self._load_state(data, path)
+        if self.replay is not None:
+            warnings.warn(f"resume from {path}: the imitation replay (PPOConfig.imitation_replay_size) is not "
+                          "checkpointed; it refills from the next rollouts (training continues, but not "
+                          "bit-identically)", stacklevel=2)
         self._start_step = self.global_step
         run_dir.mkdir(parents=True, exist_ok=True)
         runs.remove_stale_temp_files(run_dir)  # e.g. the temp file of a checkpoint whose write was killed
@@ -309,16 +318,22 @@ class Trainer:
         batch = rollout.to_batch(p.gamma, p.gae_lambda)
         c_im = self._imitation_coef()
         if self.learner is self.model:
-            stats = ppo_update(self.model, self.optimizer, batch, self.kl_beta, p, self.rng, imitation_coef=c_im)
+            stats = ppo_update(self.model, self.optimizer, batch, self.kl_beta, p, self.rng, imitation_coef=c_im,
+                               replay=self.replay)
         else:
             amp = (torch.autocast(self.device.type, dtype=self._amp_dtype) if self._amp_dtype is not None
                    else contextlib.nullcontext())
             with amp:
                 stats = ppo_update(self.learner, self.optimizer, batch_to(batch, self.device), self.kl_beta, p,
-                                   self.rng, grad_scaler=self._grad_scaler, imitation_coef=c_im)
+                                   self.rng, grad_scaler=self._grad_scaler, imitation_coef=c_im,
+                                   replay=self.replay)
             with torch.no_grad():  # the CPU model acts in the next rollout and is what checkpoints hold
                 for dst, src in zip(self.model.state_dict().values(), self.learner.state_dict().values()):
                     dst.copy_(src)
+        if self.replay is not None and batch.teacher_actions is not None:
+            # After the update: the replay is the past rollouts' labels; this rollout's were just learned from.
+            self.replay.add(batch.obs, batch.teacher_actions, batch.teacher_weights
+                            if batch.teacher_weights is not None else torch.ones(batch.size))
         self.kl_beta = stats.kl_beta
         self.update += 1
         self.episodes += len(episodes)
@@ -347,6 +362,10 @@ class Trainer:
                 if c["labels"]:
                     m["charts/teacher_unsafe_share"] = c["unsafe"] / c["labels"]
                     m["charts/teacher_stall_share"] = c["stalled"] / c["labels"]
+        if self.replay is not None:
+            m["charts/imitation_replay_states"] = float(len(self.replay))
+            if s.imitation_replay_loss is not None:
+                m["losses/imitation_replay"] = s.imitation_replay_loss
         if self.config.ppo.mover_aux_coef > 0:
             m["losses/mover_aux"] = s.mover_aux_loss
             take = getattr(getattr(self.collector, "mover_labeler", None), "take_counts", None)

@@ -38,6 +38,7 @@ auxiliary head that predicts which way the moving wall or net in view moves
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 
@@ -93,6 +94,14 @@ def register(sub) -> None:
                    help="with --imitate-label nearest-safe: also label where the policy's action is safe but, held "
                         "for 3 actions, gains less than M metres along the route while the nearest-safe action "
                         "gains at least 2M (cures hovering where the way on is open; default 0: off)")
+    t.add_argument("--imitate-replay", type=int, default=0, metavar="N",
+                   help="keep the labelled states of past rollouts, up to N (oldest dropped first), and have each "
+                        "minibatch also regress the policy on a sample of them (DAgger's aggregated data set; "
+                        "not checkpointed: a resumed run refills it; default 0: off)")
+    t.add_argument("--imitate-replay-batch", type=int, default=None, metavar="B",
+                   help="with --imitate-replay: replayed states per minibatch (default: 64)")
+    t.add_argument("--imitate-replay-coef", type=float, default=None, metavar="W",
+                   help="with --imitate-replay: the replayed term's weight relative to --imitate (default: 1)")
     t.add_argument("--imitate-decay-steps", type=int, default=0, metavar="N",
                    help="let the --imitate weight fall linearly to 0 over N env steps (default 0: constant)")
     t.add_argument("--gamma", type=float, default=0.99, help="discount γ (default: 0.99)")
@@ -193,6 +202,9 @@ def build_train_config(args):
                         args.imitate_when is None and args.imitate_label == "nearest-safe"),
                     imitation_label=(args.imitate_label or "route").replace("-", "_"),
                     imitation_stall_gain_m=args.imitate_stall,
+                    imitation_replay_size=args.imitate_replay,
+                    **({} if args.imitate_replay_batch is None else {"imitation_replay_batch": args.imitate_replay_batch}),
+                    **({} if args.imitate_replay_coef is None else {"imitation_replay_coef": args.imitate_replay_coef}),
                     gamma=args.gamma,
                     gae_lambda=args.gae_lambda, clip_eps=args.clip, kl_target=args.kl_target,
                     ent_coef=args.ent_coef, vf_coef=args.vf_coef)
@@ -343,9 +355,10 @@ def cmd_train(args) -> int:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         if args.anneal_lr:
             raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
-        if args.imitate or args.imitate_decay_steps or args.imitate_when or args.imitate_label or args.imitate_stall:
-            raise ValueError("--imitate, --imitate-when, --imitate-label, --imitate-stall and --imitate-decay-steps "
-                             "belong to a fresh run; --resume keeps the run's own")
+        if (args.imitate or args.imitate_decay_steps or args.imitate_when or args.imitate_label or args.imitate_stall
+                or args.imitate_replay or args.imitate_replay_batch is not None or args.imitate_replay_coef is not None):
+            raise ValueError("--imitate, --imitate-when, --imitate-label, --imitate-stall, --imitate-replay(-batch, "
+                             "-coef) and --imitate-decay-steps belong to a fresh run; --resume keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
@@ -355,6 +368,19 @@ def cmd_train(args) -> int:
                              "learner's process, and Ray's rollout workers do not label their rollouts")
         if (args.imitate_decay_steps or args.imitate_when or args.imitate_label) and not args.imitate:
             raise ValueError("--imitate-decay-steps, --imitate-when and --imitate-label need --imitate C with C > 0")
+        if args.imitate_replay < 0:
+            raise ValueError(f"--imitate-replay must be >= 0 states, got {args.imitate_replay}")
+        if (args.imitate_replay or args.imitate_replay_batch is not None or args.imitate_replay_coef is not None) \
+                and not args.imitate:
+            raise ValueError("--imitate-replay, --imitate-replay-batch and --imitate-replay-coef need --imitate C "
+                             "with C > 0 (they replay the teacher's labels)")
+        if (args.imitate_replay_batch is not None or args.imitate_replay_coef is not None) and not args.imitate_replay:
+            raise ValueError("--imitate-replay-batch and --imitate-replay-coef need --imitate-replay N with N > 0")
+        if args.imitate_replay_batch is not None and args.imitate_replay_batch < 1:
+            raise ValueError(f"--imitate-replay-batch must be >= 1, got {args.imitate_replay_batch}")
+        if args.imitate_replay_coef is not None and not (math.isfinite(args.imitate_replay_coef)
+                                                         and args.imitate_replay_coef >= 0):
+            raise ValueError(f"--imitate-replay-coef must be a finite weight >= 0, got {args.imitate_replay_coef}")
         if args.imitate_stall < 0:
             raise ValueError(f"--imitate-stall must be >= 0 metres, got {args.imitate_stall}")
         if args.imitate_stall and args.imitate_label != "nearest-safe":
