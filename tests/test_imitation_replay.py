@@ -176,3 +176,18 @@ def test_config_and_cli_refusals(tmp_path, capsys):
                         "--imitate-replay-coef", "0.5"]) == 0
     ppo = json.loads((tmp_path / "ok" / "config.json").read_text())["train"]["ppo"]
     assert (ppo["imitation_replay_size"], ppo["imitation_replay_batch"], ppo["imitation_replay_coef"]) == (500, 8, 0.5)
+
+
+@pytest.mark.parametrize("frames, kb", [(1, 28.7), (2, 57.4)])
+def test_bytes_per_state_of_a_goal_navigator_as_documented(frames, kb):
+    """README and the module docstring give 28.7 kB a state at one frame and 57.4 kB at two (default camera,
+    RGB-D, goal vector, the 3-action label); 40k states at two frames are 2.3 GB."""
+    from scannav.env.scan_env import make_spaces
+
+    space, _ = make_spaces(EnvConfig(goal_obs=True, frame_stack=frames))
+    obs = {k: torch.from_numpy(np.stack([s.sample() for _ in range(3)])) for k, s in space.spaces.items()}
+    rb = LabelledReplay(10)
+    rb.add(obs, torch.zeros(3, 3), torch.ones(3))
+    assert round(rb.bytes_per_state / 1000, 1) == kb
+    if frames == 2:
+        assert round(40_000 * rb.bytes_per_state / 1e9, 1) == 2.3

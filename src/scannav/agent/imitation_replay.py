@@ -11,8 +11,8 @@ each minibatch also regress the policy mean on a sample of them (``PPOConfig.imi
 
 The labels stay valid as the policy changes: a nearest-safe label is a safe action that makes progress from
 that state, whatever policy reached it. The buffer holds raw observations (uint8 RGB, float32 depth, the goal
-vector), never the teacher's privileged state, and it is not checkpointed (at 56 kB a state with two frames,
-40k states are 2.2 GB): a resumed run refills it from its next rollouts.
+vector), never the teacher's privileged state, and it is not checkpointed (at 57.4 kB a state with two
+frames, 40k states are 2.3 GB): a resumed run refills it from its next rollouts.
 """
 
 from __future__ import annotations
@@ -39,6 +39,13 @@ class LabelledReplay:
 
     def __len__(self) -> int:
         return self._size
+
+    @property
+    def bytes_per_state(self) -> int:
+        """Bytes one held state takes (its observation and label); 0 before the first :meth:`add`."""
+        if self._obs is None:
+            return 0
+        return sum(v[0].numel() * v.element_size() for v in self._obs.values()) + self._labels[0].numel() * 4
 
     def add(self, obs: dict[str, torch.Tensor], labels: torch.Tensor, weights: torch.Tensor) -> int:
         """Keep the states of ``obs`` (dict of (B, ...) tensors) whose ``weights`` (B,) are > 0, with their
