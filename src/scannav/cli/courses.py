@@ -13,7 +13,7 @@ import argparse
 def cmd_generate(args) -> int:
     from ..world.procgen import ProcgenConfig, generate_course_dict, write_course_yaml
 
-    cfg = ProcgenConfig(movers=not args.no_movers, hall_prob=1.0 if args.hall else 0.0)
+    cfg = ProcgenConfig(movers=not args.no_movers, hall_prob=1.0 if args.hall else 0.0, door_prob=args.door_prob)
     doc = generate_course_dict(args.seed, args.difficulty, cfg, name=args.name)
     out = write_course_yaml(doc, args.out)
     print(f"wrote {out}: {len(doc['elements'])} elements, {len(doc['areas'])} areas, "
@@ -52,6 +52,8 @@ def register(sub) -> None:
     g.add_argument("--no-movers", action="store_true", help="no moving walls or nets")
     g.add_argument("--hall", action="store_true", help="one hall, as the paper's static and dynamic courses: "
                    "every area the same width, no turns, staircases or corridors")
+    g.add_argument("--door-prob", type=float, default=0.0, metavar="P",
+                   help="share of window walls whose opening on the route is a door down to the floor (default: 0)")
     g.set_defaults(func=cmd_generate)
     s = cs.add_parser("show", help="write a top-view PNG of a course with its route and areas")
     s.add_argument("course", help="shipped course name or YAML path")

@@ -104,6 +104,7 @@ class ProcgenEnvConfig:
             bad("mix_courses", "must be a tuple of course names or paths")
         # Checked here, not first at the first course: a run folder is never made for a stream that cannot draw.
         check_hall_prob(self.generator.hall_prob, "ProcgenEnvConfig.generator.hall_prob")
+        check_hall_prob(self.generator.door_prob, "ProcgenEnvConfig.generator.door_prob")
 
 
 def random_noise(rng: np.random.Generator, prob: float) -> NoiseConfig:

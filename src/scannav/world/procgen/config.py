@@ -25,13 +25,18 @@ TOPOLOGY_CHAIN_PROB = 0.3
 """Every module name ``ProcgenConfig.modules`` accepts."""
 
 
+DOOR_TOP_M = (2.0, 2.4)
+"""Range of a door's height (``ProcgenConfig.door_prob``), metres: lower than the generated rooms (3.4 m and
+up), higher than the drone needs (0.6 m from the route to the floor and to the lintel)."""
+
+
 class ProcgenError(ValueError):
     """Bad generator arguments."""
 
 
 def check_hall_prob(value: object, what: str = "hall_prob") -> None:
     """Raise :class:`ProcgenError` naming ``what`` unless ``value`` is a number in [0, 1]
-    (``ProcgenConfig.hall_prob``; checked by the generator and, before any run folder exists, by the env config)."""
+    (``ProcgenConfig.hall_prob``, ``door_prob``; checked by the generator and, before any run folder exists, by the env config)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and 0 <= value <= 1):
         raise ProcgenError(f"{what} must be a number in [0, 1], got {value!r}")
 
@@ -65,5 +70,12 @@ class ProcgenConfig:
     5-8): every module shares one half width (``HALL_HALF_M``), so the junctions between them are open and
     the areas follow each other down a single hall to the H; no turns, staircases or corridors. 0 (the
     default) draws nothing for it, so every seed gives the course it gave before the option existed."""
+    door_prob: float = 0.0
+    """Chance that the opening the route takes through a window wall is a door instead: it reaches the floor
+    (``z_bottom`` 0) and is ``DOOR_TOP_M`` high, as a doorway between two rooms of a building, and the route
+    passes it at the cruise height clipped to 0.6 m from its floor and its lintel. Beyond the paper's
+    element set, whose windows all have a sill; the corridor's side doors lead into dead-end rooms, so
+    without this option every doorway a generated course shows is one not to take. 0 (the default) draws
+    nothing for it, so every seed gives the course it gave before the option existed."""
     goal_anywhere_min_m: float = 6.0
     """Shortest route section of a goals-anywhere course, metres (the whole route if that is shorter)."""

@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 from .. import primitives as P
 from .builder import _PALETTE, Module, _Builder, _color, _lerp, _rounded  # noqa: F401 (layout imports some here)
-from .config import GAP_MIN_M, STOREY_M, WALL_T_M
+from .config import DOOR_TOP_M, GAP_MIN_M, STOREY_M, WALL_T_M
 
 
 # --------------------------------------------------------------------------- obstacle modules
@@ -55,6 +55,10 @@ def _window_wall(b: _Builder, m: Module, u_m: float, n_windows: int) -> tuple[fl
                        "length": _rounded(2 * hw + 2 * WALL_T_M), "yaw_deg": 90.0, "height": _rounded(b.room),
                        "windows": wins, "color": _color(b.rng, P.COLOR_WALL)})
     w = wins[int(b.rng.integers(len(wins)))]
+    if b.cfg.door_prob > 0 and b.rng.random() < b.cfg.door_prob:  # drawn only when asked for: old seeds unchanged
+        # The route's opening becomes a doorway (ProcgenConfig.door_prob): down to the floor, DOOR_TOP_M high.
+        w["z_bottom"], w["z_top"] = 0.0, _rounded(min(b.u(*DOOR_TOP_M), b.room - 0.3))
+        return w["offset"], _rounded(min(max(b.cruise, 0.6), w["z_top"] - 0.6))
     return w["offset"], 0.5 * (w["z_bottom"] + w["z_top"])
 
 
