@@ -106,5 +106,5 @@ def test_bad_door_prob_is_refused_by_name(tmp_path, capsys):
 def test_course_format_doc_gives_the_door_heights_of_the_code():
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "course_format.md").read_text()
+    text = " ".join((Path(__file__).resolve().parents[1] / "docs" / "course_format.md").read_text().split())
     assert f"{DOOR_TOP_M[0]:.1f} to {DOOR_TOP_M[1]:.1f} m high (`DOOR_TOP_M`)" in text
