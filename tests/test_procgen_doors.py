@@ -1,6 +1,7 @@
 """Doorways on the route (`ProcgenConfig.door_prob`, `scannav courses generate --door-prob`, `scannav train
---door-prob`): the opening a window wall's route takes becomes a door down to its floor, as between two rooms
-of a building; without it the only generated doorways are the corridor's side doors into dead-end rooms.
+--door-prob`): the opening a window wall's route takes becomes a door down to its floor, and a corridor gets a
+wall across it with a door, as between two parts of a building; without it the only generated doorways are the
+corridor's side doors into dead-end rooms.
 
 Independent truths: the loader's checks (every course validates, the route keeps its clearance by the exact
 signed distance), the element list (a door reaches its storey's floor and is DOOR_TOP_M high, the route passes
@@ -18,16 +19,16 @@ from scannav.cli import main
 from scannav.env.procgen_env import ProcgenEnvConfig
 from scannav.world.course_yaml import course_from_dict, load_course
 from scannav.world.procgen import ProcgenConfig, ProcgenError, generate_course, generate_course_dict
-from scannav.world.procgen.config import DOOR_TOP_M, STOREY_M
+from scannav.world.procgen.config import CORRIDOR_DOOR_MAX_M, DOOR_TOP_M, GAP_MIN_M, STOREY_M
 
 from course_helpers import fly_oracle, oracle_step_budget
 
-DOORS = ProcgenConfig(door_prob=1.0, modules=("windows", "trees", "pillars"))
+DOORS = ProcgenConfig(door_prob=1.0, modules=("windows", "trees", "pillars", "corridor"))
 DIFFICULTIES = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def _route_walls(doc: dict) -> list[dict]:
-    return [e for e in doc["elements"] if e["type"] == "window_wall" and e["name"].startswith("window_wall")]
+    return [e for e in doc["elements"] if e["type"] == "window_wall" and e["name"].startswith(("window_wall", "door_wall"))]
 
 
 def test_door_prob_zero_leaves_every_seed_as_it_was():
@@ -38,12 +39,17 @@ def test_door_prob_zero_leaves_every_seed_as_it_was():
 
 
 def test_every_route_window_wall_has_a_door_the_route_passes_through():
-    walls = 0
+    """Window walls of the windows module, and the walls across corridors (``door_wall``), which only a
+    door_prob > 0 adds."""
+    walls, n_across = 0, 0
     for k in range(30):
         doc = generate_course_dict(4100 + k, DIFFICULTIES[k % 5], DOORS)
         course = course_from_dict(doc)  # the loader's checks, the route clearance among them
         for wall in _route_walls(doc):
             walls += 1
+            n_across += wall["name"].startswith("door_wall")
+            if wall["name"].startswith("door_wall"):
+                assert GAP_MIN_M - 1e-3 <= wall["windows"][0]["width"] <= CORRIDOR_DOOR_MAX_M + 1e-3, wall
             floor = wall.get("base_z", 0.0)
             assert floor in (0.0, STOREY_M), wall
             doors = [w for w in wall["windows"] if abs(w["z_bottom"] - floor) < 1e-9]
@@ -65,7 +71,7 @@ def test_every_route_window_wall_has_a_door_the_route_passes_through():
             across = float((p[:2] - centre) @ along) - doors[0]["offset"]
             assert abs(across) <= 0.5 * doors[0]["width"] - 0.6 + 1e-6, (wall["name"], across)
             assert doors[0]["z_bottom"] + 0.6 - 1e-6 <= p[2] <= doors[0]["z_top"] - 0.6 + 1e-6, (wall["name"], p)
-    assert walls >= 20  # the check ran on enough walls
+    assert walls >= 30 and n_across >= 10, (walls, n_across)  # the check ran on enough walls of both kinds
 
 
 def test_the_route_follower_flies_door_courses():
@@ -108,3 +114,4 @@ def test_course_format_doc_gives_the_door_heights_of_the_code():
 
     text = " ".join((Path(__file__).resolve().parents[1] / "docs" / "course_format.md").read_text().split())
     assert f"{DOOR_TOP_M[0]:.1f} to {DOOR_TOP_M[1]:.1f} m high (`DOOR_TOP_M`)" in text
+    assert f"{GAP_MIN_M:.1f} to {CORRIDOR_DOOR_MAX_M:.1f} m wide" in text

@@ -29,6 +29,9 @@ DOOR_TOP_M = (2.0, 2.4)
 """Range of a door's height (``ProcgenConfig.door_prob``), metres: lower than the generated rooms (3.4 m and
 up), higher than the drone needs (0.6 m from the route to the floor and to the lintel)."""
 
+CORRIDOR_DOOR_MAX_M = 1.8
+"""Widest door across a corridor (``ProcgenConfig.door_prob``), metres; the narrowest is ``GAP_MIN_M``."""
+
 
 class ProcgenError(ValueError):
     """Bad generator arguments."""
@@ -73,7 +76,8 @@ class ProcgenConfig:
     door_prob: float = 0.0
     """Chance that the opening the route takes through a window wall is a door instead: it reaches the floor
     (``z_bottom`` 0) and is ``DOOR_TOP_M`` high, as a doorway between two rooms of a building, and the route
-    passes it at the cruise height clipped to 0.6 m from its floor and its lintel. Beyond the paper's
+    passes it at the cruise height clipped to 0.6 m from its floor and its lintel; with the same chance a
+    corridor gets a wall across it with such a door on its route. Beyond the paper's
     element set, whose windows all have a sill; the corridor's side doors lead into dead-end rooms, so
     without this option every doorway a generated course shows is one not to take. 0 (the default) draws
     nothing for it, so every seed gives the course it gave before the option existed."""

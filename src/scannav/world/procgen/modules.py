@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 from .. import primitives as P
 from .builder import _PALETTE, Module, _Builder, _color, _lerp, _rounded  # noqa: F401 (layout imports some here)
-from .config import DOOR_TOP_M, GAP_MIN_M, STOREY_M, WALL_T_M
+from .config import CORRIDOR_DOOR_MAX_M, DOOR_TOP_M, GAP_MIN_M, STOREY_M, WALL_T_M
 
 
 # --------------------------------------------------------------------------- obstacle modules
@@ -282,7 +282,31 @@ def _corridor(b: _Builder) -> Module:
                     "size": [_rounded(s), _rounded(s * 0.6), 0.8], "color": [140, 100, 60]})
     m.elements.append({"type": "ceiling", "name": b.name("ceiling"), "lo": [0.0, _rounded(-hw)],
                        "hi": [_rounded(length), _rounded(hw)], "z": ceil})
+    if b.cfg.door_prob > 0 and b.rng.random() < b.cfg.door_prob:  # drawn only when asked for: old seeds unchanged
+        side_doors = [(0.5 * length + w["offset"], 0.5 * w["width"]) for e in m.elements
+                      if e["type"] == "window_wall" for w in e["windows"]]
+        _corridor_door(b, m, cw, ceil, z, side_doors)
     return m
+
+
+def _corridor_door(b: _Builder, m: Module, cw: float, ceil: float, z: float,
+                   side_doors: list[tuple[float, float]]) -> None:
+    """A wall across the corridor with a door the route passes through (``ProcgenConfig.door_prob``): the
+    doorway between two parts of a building, where the side doors lead into dead-end rooms."""
+    w = b.u(max(GAP_MIN_M, _lerp(1.6, GAP_MIN_M, b.d)), min(2 * cw - 0.2, CORRIDOR_DOOR_MAX_M))
+    slack = max(0.0, min(0.5 * w - 0.6, cw - 0.5 * w - 0.05))  # the route (v = 0) stays 0.6 m from the jambs
+    off = b.u(-slack, slack)
+    top = min(max(b.u(*DOOR_TOP_M), z + 0.6), ceil - 0.05)
+    for _ in range(10):  # clear of the side doors, so none opens half onto the cross wall
+        u = b.u(1.5, m.length_m - 1.5)
+        if all(abs(u - c) > h + 0.3 for c, h in side_doors):
+            break
+    else:
+        return
+    m.elements.append({"type": "window_wall", "name": b.name("door_wall"), "center": [_rounded(u), 0.0],
+                       "length": _rounded(2 * cw + WALL_T_M), "yaw_deg": 90.0, "height": _rounded(b.room),
+                       "windows": [{"offset": _rounded(off), "width": _rounded(w), "z_bottom": 0.0,
+                                    "z_top": _rounded(top)}], "color": b.wall_color})
 
 
 # --------------------------------------------------------------------------- topology modules
