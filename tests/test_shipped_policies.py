@@ -55,7 +55,7 @@ def test_shipped_policy_loads_in_both_formats(name):
 
 
 FLIGHT_BARS = {"static": [("static", 10, 0.8)], "dynamic": [("dynamic", 20, 0.7)],
-               "general": [("procgen", 40, 0.3), ("static", 20, 0.4)],
+               "general": [("procgen", 40, 0.45), ("static", 20, 0.5)],
                "navigator": [("procgen", 40, 0.55), ("static", 20, 0.8), ("dynamic", 20, 0.05)]}
 """Per shipped policy: (course, episodes from the course start, minimum success rate) rows; the course
 "procgen" means that many generated test courses at difficulty 0.5 (generator seeds from TEST_SEED_BASE,
@@ -75,11 +75,12 @@ General and navigator are snapshots of runs still training (issues 14 and 17 sta
 far off), and their bars are regression bars, not the issues' targets: an untrained or broken policy scores
 0 on every row. Measured on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
 MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10.
-General (general-bb1 checkpoint 27, shipped 2026-12-21, seventh session) on test courses 6 / 7 / 4 / 7
-(24/40) as ONNX with both kernel sets and as .pt with the other kernels, 6 / 7 / 5 / 8 (26/40) as .pt with the
-default ones: the bar of 12/40 fails for a policy at 50 % with a binomial probability of about 0.3 % (62-65 % on
-100 validation courses); on static (seeds 0-19) 16/20 as ONNX, 15/20 and 17/20 as .pt (72-86 % on 50
-validation episodes): the bar of 8/20 fails at 68 % with a probability of about 0.2 %; dynamic 0/20 with all
+General (general-door51 checkpoint 36, shipped 2026-12-24, thirteenth session) on test courses 8 / 9 / 6 / 7
+(30/40) as ONNX with both kernel sets and 8 / 9 / 5 / 8 (30/40) as .pt with the default ones, 8 / 10 / 6 / 7
+(31/40) as .pt with the other kernels: the bar of 18/40 fails for a policy at 65 % with a binomial probability
+of about 0.3 % (68-70 % at d=0.5 on 100 validation courses; the previous general, general-bb1's 27, flew 24/40);
+on static (seeds 0-19) 17/20 as ONNX with both kernel sets, 14/20 and 16/20 as .pt (82-84 % on 50 validation
+episodes): the bar of 10/20 fails at 75 % with a probability of about 0.4 %; dynamic 0/20 as ONNX and 1/20 as .pt
 (no row: issue 14 asks for 8 of 10).
 Navigator (navigator-sp1 checkpoint 48, shipped 2026-12-24, tenth session; its env config flies the route every
 2.5 m) on test courses 35/40 as ONNX with both kernel sets, 34/40 as .pt: the bar of 22/40 fails for a policy at
