@@ -75,12 +75,12 @@ General and navigator are snapshots of runs still training (issues 14 and 17 sta
 far off), and their bars are regression bars, not the issues' targets: an untrained or broken policy scores
 0 on every row. Measured on AMD EPYC (AVX2), and with other kernels (ONEDNN_MAX_CPU_ISA=SSE41,
 MKL_ENABLE_INSTRUCTIONS=SSE4_2, NUMBA_CPU_NAME=generic; Intel was not available), in blocks of 10.
-General (general-door60 checkpoint 36, shipped 2026-12-24, thirteenth session) on test courses 8 / 9 / 5 / 3
-(25/40) as ONNX with both kernel sets, 6 / 9 / 5 / 5 (25/40) as .pt with the default ones and 8 / 9 / 5 / 4
+General (general-door70 checkpoint 42, shipped 2026-12-24, thirteenth session) on test courses 6 / 9 / 5 / 7
+(27/40) as ONNX with both kernel sets, 7 / 10 / 5 / 7 (29/40) as .pt with the default ones and 5 / 9 / 5 / 7
 (26/40) with the other kernels: the bar of 18/40 fails for a policy at 65 % with a binomial probability of
-about 0.3 % (68-72 % at d=0.5 on 100 validation courses; the previous general, general-bb1's 27, flew 24/40);
-on static (seeds 0-19) 16/20 as ONNX with both kernel sets, 17/20 and 18/20 as .pt (94 % on 50 validation
-episodes): the bar of 10/20 fails at 75 % with a probability of about 0.4 %; dynamic 0-1/20 with all (no row:
+about 0.3 % (70-72 % at d=0.5 on 100 validation courses; the general shipped before, general-bb1's 27, flew
+24/40); on static (seeds 0-19) 19/20 as ONNX and as .pt with both kernel sets (88-90 % on 50 validation
+episodes): the bar of 10/20 fails at 75 % with a probability of about 0.4 %; dynamic 0/20 with all (no row:
 issue 14 asks for 8 of 10).
 Navigator (navigator-sp1 checkpoint 48, shipped 2026-12-24, tenth session; its env config flies the route every
 2.5 m) on test courses 35/40 as ONNX with both kernel sets, 34/40 as .pt: the bar of 22/40 fails for a policy at
