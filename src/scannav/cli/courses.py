@@ -53,7 +53,8 @@ def register(sub) -> None:
     g.add_argument("--hall", action="store_true", help="one hall, as the paper's static and dynamic courses: "
                    "every area the same width, no turns, staircases or corridors")
     g.add_argument("--door-prob", type=float, default=0.0, metavar="P",
-                   help="share of window walls whose opening on the route is a door down to the floor (default: 0)")
+                   help="share of window walls whose opening on the route is a door down to the floor, and of corridors "
+                   "with a wall across them holding such a door (default: 0)")
     g.set_defaults(func=cmd_generate)
     s = cs.add_parser("show", help="write a top-view PNG of a course with its route and areas")
     s.add_argument("course", help="shipped course name or YAML path")

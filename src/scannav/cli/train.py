@@ -182,7 +182,8 @@ def register(sub) -> None:
                         "(one width, open junctions, no turns, stairs or corridors; default: 0)")
     g.add_argument("--door-prob", type=float, default=None, metavar="P",
                    help="share of the window walls whose opening on the route is a door down to the floor, a "
-                        "doorway between rooms (generated side-room doors stay dead ends; default: 0)")
+                        "doorway between rooms, and of corridors with a wall across them holding such a door (generated side-room "
+                        "doors stay dead ends; default: 0)")
     g.add_argument("--noise-dr", action="store_true", help="camera noise with parameters drawn per episode "
                    "(domain randomisation, paper §6.2)")
     g.add_argument("--course-seed", type=int, default=None, help="course stream seed, 0..9 (default: --seed)")
