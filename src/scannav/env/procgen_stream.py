@@ -17,7 +17,7 @@ import numpy as np
 from ..world.course import Course
 from ..world.course_yaml import load_course
 from ..world.mirror import load_mirrored
-from ..world.procgen import ProcgenConfig, check_hall_prob, generate_course
+from ..world.procgen import ProcgenConfig, check_probability, generate_course
 from .noise import NoiseConfig
 
 TEST_SEED_BASE = 1_000_000
@@ -103,8 +103,8 @@ class ProcgenEnvConfig:
         if not isinstance(self.mix_courses, tuple):
             bad("mix_courses", "must be a tuple of course names or paths")
         # Checked here, not first at the first course: a run folder is never made for a stream that cannot draw.
-        check_hall_prob(self.generator.hall_prob, "ProcgenEnvConfig.generator.hall_prob")
-        check_hall_prob(self.generator.door_prob, "ProcgenEnvConfig.generator.door_prob")
+        check_probability(self.generator.hall_prob, "ProcgenEnvConfig.generator.hall_prob")
+        check_probability(self.generator.door_prob, "ProcgenEnvConfig.generator.door_prob")
 
 
 def random_noise(rng: np.random.Generator, prob: float) -> NoiseConfig:

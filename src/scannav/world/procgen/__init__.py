@@ -52,13 +52,13 @@ import yaml
 
 from ..course import Course
 from .config import (ALL_MODULES, GAP_MIN_M, HALL_HALF_M, OBSTACLE_MODULES, STOREY_M, TOPOLOGY_MODULES,
-                     WALL_T_M, ProcgenConfig, ProcgenError, check_hall_prob)
+                     WALL_T_M, ProcgenConfig, ProcgenError, check_probability)
 from .anywhere import ANYWHERE_TAG, cut_section
 from .layout import _Retry, _build_chain
 from .modules import OBSTACLE_BUILDERS, _Builder, _lerp
 
 __all__ = ["ALL_MODULES", "GAP_MIN_M", "HALL_HALF_M", "OBSTACLE_MODULES", "STOREY_M", "TOPOLOGY_MODULES",
-           "WALL_T_M", "ProcgenConfig", "ProcgenError", "check_hall_prob", "generate_course", "generate_course_dict",
+           "WALL_T_M", "ProcgenConfig", "ProcgenError", "check_probability", "generate_course", "generate_course_dict",
            "write_course_yaml"]
 
 ROUTE_SPACING_M = 0.1
@@ -88,8 +88,8 @@ def _checked(seed: Any, difficulty: Any, config: ProcgenConfig | None) -> Procge
                            f"{cfg.min_obstacle_modules}, {cfg.max_obstacle_modules}")
     if not 0.33 <= cfg.clearance_m <= 1.0:
         raise ProcgenError(f"clearance_m must be in [0.33, 1.0] (the drone radius is 0.33 m), got {cfg.clearance_m}")
-    check_hall_prob(cfg.hall_prob)
-    check_hall_prob(cfg.door_prob, "door_prob")
+    check_probability(cfg.hall_prob, "hall_prob")
+    check_probability(cfg.door_prob, "door_prob")
     if not (math.isfinite(cfg.goal_anywhere_min_m) and cfg.goal_anywhere_min_m > 0):
         raise ProcgenError(f"goal_anywhere_min_m must be > 0, got {cfg.goal_anywhere_min_m}")
     return replace(cfg, difficulty=float(difficulty))
