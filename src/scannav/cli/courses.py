@@ -13,7 +13,10 @@ import argparse
 def cmd_generate(args) -> int:
     from ..world.procgen import ProcgenConfig, generate_course_dict, write_course_yaml
 
-    cfg = ProcgenConfig(movers=not args.no_movers, hall_prob=1.0 if args.hall else 0.0, door_prob=args.door_prob)
+    # --topology-prob is passed only when given, so that every seed gives the course it gave before the option.
+    topo = {} if args.topology_prob is None else {"topology_prob": args.topology_prob}
+    cfg = ProcgenConfig(movers=not args.no_movers, hall_prob=1.0 if args.hall else 0.0, door_prob=args.door_prob,
+                        **topo)
     doc = generate_course_dict(args.seed, args.difficulty, cfg, name=args.name)
     out = write_course_yaml(doc, args.out)
     print(f"wrote {out}: {len(doc['elements'])} elements, {len(doc['areas'])} areas, "
@@ -55,6 +58,9 @@ def register(sub) -> None:
     g.add_argument("--door-prob", type=float, default=0.0, metavar="P",
                    help="share of window walls whose opening on the route is a door down to the floor, and of corridors "
                    "with a wall across them holding such a door (default: 0)")
+    g.add_argument("--topology-prob", type=float, default=None, metavar="P",
+                   help="chance, before each obstacle module after the first, of an L-turn, U-turn or staircase, "
+                   "scaled by (0.5 + difficulty) and capped at 0.9 (default: the generator's 0.35)")
     g.set_defaults(func=cmd_generate)
     s = cs.add_parser("show", help="write a top-view PNG of a course with its route and areas")
     s.add_argument("course", help="shipped course name or YAML path")

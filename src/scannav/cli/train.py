@@ -184,6 +184,9 @@ def register(sub) -> None:
                    help="share of the window walls whose opening on the route is a door down to the floor, a "
                         "doorway between rooms, and of corridors with a wall across them holding such a door (generated side-room "
                         "doors stay dead ends; default: 0)")
+    g.add_argument("--topology-prob", type=float, default=None, metavar="P",
+                   help="chance, before each obstacle module after the first, of an L-turn, U-turn or staircase, "
+                        "scaled by (0.5 + difficulty) and capped at 0.9 (default: the generator's 0.35)")
     g.add_argument("--noise-dr", action="store_true", help="camera noise with parameters drawn per episode "
                    "(domain randomisation, paper §6.2)")
     g.add_argument("--course-seed", type=int, default=None, help="course stream seed, 0..9 (default: --seed)")
@@ -257,11 +260,12 @@ def build_procgen_config(args):
     optional = {} if args.goal_anywhere_prob is None else {"goal_anywhere_prob": args.goal_anywhere_prob}
     if args.mix_mirror_prob is not None:
         optional["mix_mirror_prob"] = args.mix_mirror_prob
-    if args.hall_prob is not None or args.door_prob is not None:
+    generator = {k: v for k, v in (("hall_prob", args.hall_prob), ("door_prob", args.door_prob),
+                                   ("topology_prob", getattr(args, "topology_prob", None))) if v is not None}
+    if generator:
         from ..world.procgen import ProcgenConfig
 
-        optional["generator"] = ProcgenConfig(**{k: v for k, v in (("hall_prob", args.hall_prob),
-                                                                   ("door_prob", args.door_prob)) if v is not None})
+        optional["generator"] = ProcgenConfig(**generator)
     return ProcgenEnvConfig(seed=args.seed if args.course_seed is None else args.course_seed,
                             difficulty=args.difficulty, pool_size=args.pool, refresh_every_episodes=args.refresh_every,
                             mix_courses=mix, mix_prob=args.mix_prob, curriculum=args.curriculum,
@@ -358,6 +362,8 @@ def cmd_train(args) -> int:
             raise ValueError("--hall-prob belongs to a fresh run; --resume keeps the run's own course stream")
         if getattr(args, "door_prob", None) is not None:
             raise ValueError("--door-prob belongs to a fresh run; --resume keeps the run's own course stream")
+        if getattr(args, "topology_prob", None) is not None:
+            raise ValueError("--topology-prob belongs to a fresh run; --resume keeps the run's own course stream")
         if args.init_from is not None:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         if args.anneal_lr:
@@ -402,6 +408,8 @@ def cmd_train(args) -> int:
             raise ValueError("--hall-prob needs --course procgen (it lays out generated courses)")
         if getattr(args, "door_prob", None) is not None and args.course != "procgen":
             raise ValueError("--door-prob needs --course procgen (it shapes generated window walls)")
+        if getattr(args, "topology_prob", None) is not None and args.course != "procgen":
+            raise ValueError("--topology-prob needs --course procgen (it lays out generated courses)")
         env_cfg = build_env_config(args)
         trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args),
                               build_procgen_config(args) if args.course == "procgen" else None,

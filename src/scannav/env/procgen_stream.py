@@ -105,6 +105,7 @@ class ProcgenEnvConfig:
         # Checked here, not first at the first course: a run folder is never made for a stream that cannot draw.
         check_probability(self.generator.hall_prob, "ProcgenEnvConfig.generator.hall_prob")
         check_probability(self.generator.door_prob, "ProcgenEnvConfig.generator.door_prob")
+        check_probability(self.generator.topology_prob, "ProcgenEnvConfig.generator.topology_prob")
 
 
 def random_noise(rng: np.random.Generator, prob: float) -> NoiseConfig:

@@ -90,6 +90,7 @@ def _checked(seed: Any, difficulty: Any, config: ProcgenConfig | None) -> Procge
         raise ProcgenError(f"clearance_m must be in [0.33, 1.0] (the drone radius is 0.33 m), got {cfg.clearance_m}")
     check_probability(cfg.hall_prob, "hall_prob")
     check_probability(cfg.door_prob, "door_prob")
+    check_probability(cfg.topology_prob, "topology_prob")
     if not (math.isfinite(cfg.goal_anywhere_min_m) and cfg.goal_anywhere_min_m > 0):
         raise ProcgenError(f"goal_anywhere_min_m must be > 0, got {cfg.goal_anywhere_min_m}")
     return replace(cfg, difficulty=float(difficulty))

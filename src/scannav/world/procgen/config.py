@@ -33,6 +33,10 @@ CORRIDOR_DOOR_MAX_M = 1.8
 """Widest door across a corridor (``ProcgenConfig.door_prob``), metres; the narrowest is ``GAP_MIN_M``."""
 
 
+TOPOLOGY_PROB_CAP = 0.9
+"""Most chance of a topology module before an obstacle module, whatever ``topology_prob`` and difficulty."""
+
+
 class ProcgenError(ValueError):
     """Bad generator arguments."""
 
@@ -61,7 +65,8 @@ class ProcgenConfig:
     max_storeys: int = 2
     """Storeys a course may span (stairs up/down move between them)."""
     topology_prob: float = 0.35
-    """Chance, before each obstacle module after the first, of a turn or a staircase (scaled up by difficulty)."""
+    """In [0, 1]: chance, before each obstacle module after the first, of an L-turn, a U-turn or a staircase,
+    scaled by (0.5 + difficulty) and capped at ``TOPOLOGY_PROB_CAP``."""
     movers: bool = True
     """Whether moving walls and rising/falling nets may appear."""
     goal_anywhere: bool = False

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import TOPOLOGY_CHAIN_PROB, TOPOLOGY_MODULES, WALL_T_M
+from .config import TOPOLOGY_CHAIN_PROB, TOPOLOGY_MODULES, TOPOLOGY_PROB_CAP, WALL_T_M
 from .modules import OBSTACLE_BUILDERS, Module, _Builder, _corner, _goal_module, _lerp, _rounded, _stairs
 
 # --------------------------------------------------------------------------- placing modules
@@ -190,7 +190,7 @@ def _plan(b: _Builder) -> list[tuple[str, str]]:
     if b.hall_half_m is not None:  # one hall (ProcgenConfig.hall_prob): straight on, one width, no building interiors
         vocab, topo = [m for m in vocab if m != "corridor"] or vocab, []
     n = int(round(_lerp(cfg.min_obstacle_modules, cfg.max_obstacle_modules, b.d))) + int(rng.integers(0, 2))
-    p_topo = min(0.9, cfg.topology_prob * (0.5 + b.d))
+    p_topo = min(TOPOLOGY_PROB_CAP, cfg.topology_prob * (0.5 + b.d))
     plan: list[tuple[str, str]] = []
     for k in range(max(1, n)):
         if topo and (k > 0 or not vocab) and rng.random() < p_topo:
