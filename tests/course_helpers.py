@@ -45,3 +45,42 @@ def oracle_step_budget(course) -> int:
     """Actions allowed: four times the route at the full 0.6 m step, plus 200 for waiting on movers."""
     length = float(np.linalg.norm(np.diff(course.route_m, axis=0), axis=1).sum())
     return int(4 * length / 0.6) + 200
+
+
+def check_generator_option_cli(tmp_path, capsys, flag: str, field: str, bad: str, good: str) -> None:
+    """A generator option given on the command line (``flag``, e.g. ``--door-prob``, for
+    ``ProcgenConfig.<field>``): ``scannav courses generate`` and ``scannav train`` refuse ``bad`` by the field's
+    name and write nothing; ``train`` refuses it without ``--course procgen``; ``good`` reaches the run's stored
+    generator config; ``--resume`` refuses the flag (a run keeps its own course stream)."""
+    from scannav import runs
+    from scannav.cli import main
+
+    out = tmp_path / "bad.yaml"
+    assert main(["courses", "generate", "--seed", "3", flag, bad, "--out", str(out)]) == 2
+    assert field in capsys.readouterr().err and not out.exists()
+    base = ["train", "--total-steps", "32", "--envs", "2", "--horizon", "16", "--threads", "1", "--no-progress",
+            "--runs-dir", str(tmp_path)]
+    assert main(base + ["--course", "tiny", flag, good, "--name", "t1"]) == 2
+    assert f"{flag} needs --course procgen" in capsys.readouterr().err
+    assert main(base + ["--course", "procgen", flag, bad, "--name", "t2"]) == 2
+    assert field in capsys.readouterr().err
+    assert not (tmp_path / "t1").exists() and not (tmp_path / "t2").exists()
+    assert main(base + ["--course", "procgen", "--obs", "depth", "--pool", "2", flag, good, "--name", "ok"]) == 0
+    assert runs.read_run_config(tmp_path / "ok")["procgen"]["generator"][field] == float(good)
+    assert main(base + ["--resume", "--name", "ok", flag, good]) == 2
+    assert f"{flag} belongs to a fresh run" in capsys.readouterr().err
+
+
+def check_probability_field_refused(field: str) -> None:
+    """``ProcgenConfig.<field>`` outside [0, 1], NaN, a bool or a string is refused by name, by the generator and
+    by the procgen env config (before any run folder exists)."""
+    import pytest
+
+    from scannav.env.procgen_env import ProcgenEnvConfig
+    from scannav.world.procgen import ProcgenConfig, ProcgenError, generate_course
+
+    for bad in (-0.1, 1.5, float("nan"), True, "often"):
+        with pytest.raises(ProcgenError, match=field):
+            generate_course(1, 0.5, ProcgenConfig(**{field: bad}))
+        with pytest.raises(ValueError, match=f"generator.{field}"):
+            ProcgenEnvConfig(generator=ProcgenConfig(**{field: bad}))

@@ -13,15 +13,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from scannav.cli import main
-from scannav.env.procgen_env import ProcgenEnvConfig
 from scannav.world.course_yaml import course_from_dict, load_course
-from scannav.world.procgen import ProcgenConfig, ProcgenError, generate_course, generate_course_dict
+from scannav.world.procgen import ProcgenConfig, generate_course, generate_course_dict
 from scannav.world.procgen.config import CORRIDOR_DOOR_MAX_M, DOOR_TOP_M, GAP_MIN_M, STOREY_M
 
-from course_helpers import fly_oracle, oracle_step_budget
+from course_helpers import check_generator_option_cli, check_probability_field_refused, fly_oracle, oracle_step_budget
 
 DOORS = ProcgenConfig(door_prob=1.0, modules=("windows", "trees", "pillars", "corridor"))
 DIFFICULTIES = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -84,29 +82,12 @@ def test_the_route_follower_flies_door_courses():
 
 
 def test_bad_door_prob_is_refused_by_name(tmp_path, capsys):
-    for bad in (-0.1, 1.5, float("nan"), True, "half"):
-        with pytest.raises(ProcgenError, match="door_prob"):
-            generate_course(1, 0.5, ProcgenConfig(door_prob=bad))
-        with pytest.raises(ValueError, match="generator.door_prob"):
-            ProcgenEnvConfig(generator=ProcgenConfig(door_prob=bad))
+    check_probability_field_refused("door_prob")
+    check_generator_option_cli(tmp_path, capsys, "--door-prob", "door_prob", bad="2", good="0.5")
     out = tmp_path / "c.yaml"
-    assert main(["courses", "generate", "--seed", "3", "--door-prob", "2", "--out", str(out)]) == 2
-    assert "door_prob" in capsys.readouterr().err and not out.exists()
     assert main(["courses", "generate", "--seed", "4107", "--difficulty", "0.5", "--door-prob", "1",
                  "--out", str(out)]) == 0
     assert load_course(str(out)).name
-    base = ["train", "--total-steps", "32", "--envs", "2", "--horizon", "16", "--threads", "1", "--no-progress",
-            "--runs-dir", str(tmp_path)]
-    assert main(base + ["--course", "tiny", "--door-prob", "0.5", "--name", "t1"]) == 2
-    assert "--door-prob needs --course procgen" in capsys.readouterr().err
-    assert main(base + ["--course", "procgen", "--door-prob", "-1", "--name", "t2"]) == 2
-    assert "door_prob" in capsys.readouterr().err
-    assert not (tmp_path / "t1").exists() and not (tmp_path / "t2").exists()
-    assert main(base + ["--course", "procgen", "--obs", "depth", "--pool", "2", "--door-prob", "0.5",
-                        "--name", "ok"]) == 0
-    from scannav import runs
-
-    assert runs.read_run_config(tmp_path / "ok")["procgen"]["generator"]["door_prob"] == 0.5
 
 
 def test_course_format_doc_gives_the_door_heights_of_the_code():

@@ -4,17 +4,15 @@ the default's courses unchanged, and bad values refused by name before anything 
 
 from __future__ import annotations
 
-import pytest
 
 import yaml
 
 from scannav.cli import main
-from scannav.env.procgen_env import ProcgenEnvConfig
 from scannav.world.course_yaml import load_course
-from scannav.world.procgen import ProcgenConfig, ProcgenError, generate_course, generate_course_dict
+from scannav.world.procgen import ProcgenConfig, generate_course, generate_course_dict
 from scannav.world.procgen.config import TOPOLOGY_PROB_CAP
 
-from course_helpers import fly_oracle, oracle_step_budget
+from course_helpers import check_generator_option_cli, check_probability_field_refused, fly_oracle, oracle_step_budget
 
 TOPOLOGY_TAGS = ("_turn", "_uturn", "_stairs")
 """Area-name endings of the topology modules (L-turn, U-turn, staircase up or down)."""
@@ -65,29 +63,10 @@ def test_help_gives_the_generator_defaults():
 
 
 def test_bad_topology_prob_is_refused_by_name(tmp_path, capsys):
-    for bad in (-0.1, 1.5, float("nan"), True, "often"):
-        with pytest.raises(ProcgenError, match="topology_prob"):
-            generate_course_dict(1, 0.5, ProcgenConfig(topology_prob=bad))
-        with pytest.raises(ValueError, match="generator.topology_prob"):
-            ProcgenEnvConfig(generator=ProcgenConfig(topology_prob=bad))
+    check_probability_field_refused("topology_prob")
+    check_generator_option_cli(tmp_path, capsys, "--topology-prob", "topology_prob", bad="2", good="0.6")
     out = tmp_path / "c.yaml"
-    assert main(["courses", "generate", "--seed", "3", "--topology-prob", "2", "--out", str(out)]) == 2
-    assert "topology_prob" in capsys.readouterr().err and not out.exists()
     assert main(["courses", "generate", "--seed", "3", "--topology-prob", "0.8", "--out", str(out)]) == 0
     assert load_course(str(out)).name
     assert generate_course_dict(3, 0.5, ProcgenConfig(topology_prob=0.8))["areas"] == \
         yaml.safe_load(out.read_text())["areas"]
-    base = ["train", "--total-steps", "32", "--envs", "2", "--horizon", "16", "--threads", "1", "--no-progress",
-            "--runs-dir", str(tmp_path)]
-    assert main(base + ["--course", "tiny", "--topology-prob", "0.5", "--name", "t1"]) == 2
-    assert "--topology-prob needs --course procgen" in capsys.readouterr().err
-    assert main(base + ["--course", "procgen", "--topology-prob", "-1", "--name", "t2"]) == 2
-    assert "topology_prob" in capsys.readouterr().err
-    assert not (tmp_path / "t1").exists() and not (tmp_path / "t2").exists()
-    assert main(base + ["--course", "procgen", "--obs", "depth", "--pool", "2", "--topology-prob", "0.6",
-                        "--name", "ok"]) == 0
-    from scannav import runs
-
-    assert runs.read_run_config(tmp_path / "ok")["procgen"]["generator"]["topology_prob"] == 0.6
-    assert main(base + ["--resume", "--name", "ok", "--topology-prob", "0.6"]) == 2
-    assert "--topology-prob belongs to a fresh run" in capsys.readouterr().err
