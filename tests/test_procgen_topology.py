@@ -4,7 +4,6 @@ the default's courses unchanged, and bad values refused by name before anything 
 
 from __future__ import annotations
 
-
 import yaml
 
 from scannav.cli import main
