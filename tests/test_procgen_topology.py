@@ -4,6 +4,7 @@ the default's courses unchanged, and bad values refused by name before anything 
 
 from __future__ import annotations
 
+import pytest
 import yaml
 
 from scannav.cli import main
@@ -13,8 +14,9 @@ from scannav.world.procgen.config import TOPOLOGY_PROB_CAP
 
 from course_helpers import check_generator_option_cli, check_probability_field_refused, fly_oracle, oracle_step_budget
 
-TOPOLOGY_TAGS = ("_turn", "_uturn", "_stairs")
-"""Area-name endings of the topology modules (L-turn, U-turn, staircase up or down)."""
+TOPOLOGY_TAGS = ("_turn", "_stairs")
+"""Area-name tags of the topology modules: ``area<k>_turn`` for an L-turn or a U-turn, ``area<k>_stairs_up`` or
+``_stairs_down`` for a staircase."""
 
 
 def topology_share(cfg: ProcgenConfig, seeds=range(40), difficulty=0.5) -> float:
@@ -57,8 +59,13 @@ def test_turn_heavy_courses_stay_flyable():
     assert sum(ok for ok, _ in results) >= 11, [why for ok, why in results if not ok]
 
 
-def test_help_gives_the_generator_defaults():
-    assert ProcgenConfig.topology_prob == 0.35 and TOPOLOGY_PROB_CAP == 0.9  # the numbers in both CLIs' help
+def test_help_gives_the_generator_defaults(capsys):
+    """Both CLIs' --topology-prob help states the generator's cap and default, from the code's values."""
+    for command in (["courses", "generate"], ["train"]):
+        with pytest.raises(SystemExit):
+            main(command + ["--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert f"capped at {TOPOLOGY_PROB_CAP} (default: the generator's {ProcgenConfig.topology_prob})" in text, command
 
 
 def test_bad_topology_prob_is_refused_by_name(tmp_path, capsys):

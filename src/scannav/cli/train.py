@@ -261,7 +261,7 @@ def build_procgen_config(args):
     if args.mix_mirror_prob is not None:
         optional["mix_mirror_prob"] = args.mix_mirror_prob
     generator = {k: v for k, v in (("hall_prob", args.hall_prob), ("door_prob", args.door_prob),
-                                   ("topology_prob", getattr(args, "topology_prob", None))) if v is not None}
+                                   ("topology_prob", args.topology_prob)) if v is not None}
     if generator:
         from ..world.procgen import ProcgenConfig
 
@@ -340,6 +340,21 @@ def build_ray_config(args):
     return RayConfig(workers=workers, envs_per_worker=per, **opts)
 
 
+COURSE_STREAM_OPTIONS = {
+    "mix_mirror_prob": "it mirrors the --mix courses",
+    "hall_prob": "it lays out generated courses",
+    "door_prob": "it shapes generated window walls",
+    "topology_prob": "it lays out generated courses",
+}
+"""Options (argparse dests) that shape a procgen run's course stream, each with why it needs ``--course procgen``;
+a fresh run's only, since ``--resume`` keeps the run's own stream."""
+
+
+def _flag(dest: str) -> str:
+    """The command-line flag of an argparse dest: ``hall_prob`` -> ``--hall-prob``."""
+    return "--" + dest.replace("_", "-")
+
+
 def cmd_train(args) -> int:
     from ..reproduce.train import check_new_run, new_trainer, resume_trainer, train_loop
 
@@ -356,14 +371,9 @@ def cmd_train(args) -> int:
                 getattr(args, "frame_delta_gain", None) is not None:
             raise ValueError("--frame-stack, --frame-delta and --frame-delta-gain belong to a fresh run; --resume "
                              "keeps the run's own (its env and network configs)")
-        if getattr(args, "mix_mirror_prob", None) is not None:
-            raise ValueError("--mix-mirror-prob belongs to a fresh run; --resume keeps the run's own course stream")
-        if getattr(args, "hall_prob", None) is not None:
-            raise ValueError("--hall-prob belongs to a fresh run; --resume keeps the run's own course stream")
-        if getattr(args, "door_prob", None) is not None:
-            raise ValueError("--door-prob belongs to a fresh run; --resume keeps the run's own course stream")
-        if getattr(args, "topology_prob", None) is not None:
-            raise ValueError("--topology-prob belongs to a fresh run; --resume keeps the run's own course stream")
+        for dest in COURSE_STREAM_OPTIONS:
+            if getattr(args, dest, None) is not None:
+                raise ValueError(f"{_flag(dest)} belongs to a fresh run; --resume keeps the run's own course stream")
         if args.init_from is not None:
             raise ValueError("--init-from starts a fresh run; --resume continues the run's own checkpoints")
         if args.anneal_lr:
@@ -402,14 +412,9 @@ def cmd_train(args) -> int:
         if args.imitate_label == "nearest-safe" and args.imitate_when == "always":
             raise ValueError("--imitate-label nearest-safe corrects unsafe actions only: it cannot be combined "
                              "with --imitate-when always")
-        if getattr(args, "mix_mirror_prob", None) is not None and args.course != "procgen":
-            raise ValueError("--mix-mirror-prob needs --course procgen (it mirrors the --mix courses)")
-        if getattr(args, "hall_prob", None) is not None and args.course != "procgen":
-            raise ValueError("--hall-prob needs --course procgen (it lays out generated courses)")
-        if getattr(args, "door_prob", None) is not None and args.course != "procgen":
-            raise ValueError("--door-prob needs --course procgen (it shapes generated window walls)")
-        if getattr(args, "topology_prob", None) is not None and args.course != "procgen":
-            raise ValueError("--topology-prob needs --course procgen (it lays out generated courses)")
+        for dest, why in COURSE_STREAM_OPTIONS.items():
+            if getattr(args, dest, None) is not None and args.course != "procgen":
+                raise ValueError(f"{_flag(dest)} needs --course procgen ({why})")
         env_cfg = build_env_config(args)
         trainer = new_trainer(run_dir, args.course, args.envs, env_cfg, build_train_config(args),
                               build_procgen_config(args) if args.course == "procgen" else None,

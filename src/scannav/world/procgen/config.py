@@ -43,7 +43,7 @@ class ProcgenError(ValueError):
 
 def check_probability(value: object, what: str) -> None:
     """Raise :class:`ProcgenError` naming ``what`` unless ``value`` is a probability, a number in [0, 1]
-    (``ProcgenConfig.hall_prob``, ``door_prob``; checked by the generator and, before any run folder exists, by the env config)."""
+    (``ProcgenConfig.hall_prob``, ``door_prob``, ``topology_prob``; checked by the generator and, before any run folder exists, by the env config)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and 0 <= value <= 1):
         raise ProcgenError(f"{what} must be a number in [0, 1], got {value!r}")
 
