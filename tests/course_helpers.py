@@ -47,11 +47,13 @@ def oracle_step_budget(course) -> int:
     return int(4 * length / 0.6) + 200
 
 
-def check_generator_option_cli(tmp_path, capsys, flag: str, field: str, bad: str, good: str) -> None:
+def check_generator_option_cli(tmp_path, capsys, flag: str, field: str, bad: str, good: str,
+                               stored: object = None) -> None:
     """A generator option given on the command line (``flag``, e.g. ``--door-prob``, for
     ``ProcgenConfig.<field>``): ``scannav courses generate`` and ``scannav train`` refuse ``bad`` by the field's
     name and write nothing; ``train`` refuses it without ``--course procgen``; ``good`` reaches the run's stored
-    generator config; ``--resume`` refuses the flag (a run keeps its own course stream)."""
+    generator config as ``stored`` (default: ``float(good)``); ``--resume`` refuses the flag (a run keeps its own
+    course stream)."""
     from scannav import runs
     from scannav.cli import main
 
@@ -66,7 +68,8 @@ def check_generator_option_cli(tmp_path, capsys, flag: str, field: str, bad: str
     assert field in capsys.readouterr().err
     assert not (tmp_path / "t1").exists() and not (tmp_path / "t2").exists()
     assert main(base + ["--course", "procgen", "--obs", "depth", "--pool", "2", flag, good, "--name", "ok"]) == 0
-    assert runs.read_run_config(tmp_path / "ok")["procgen"]["generator"][field] == float(good)
+    want = float(good) if stored is None else stored
+    assert runs.read_run_config(tmp_path / "ok")["procgen"]["generator"][field] == want
     assert main(base + ["--resume", "--name", "ok", flag, good]) == 2
     assert f"{flag} belongs to a fresh run" in capsys.readouterr().err
 

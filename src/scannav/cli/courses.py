@@ -9,14 +9,19 @@ from __future__ import annotations
 
 import argparse
 
+from ._common import MODULES_HELP
+
 
 def cmd_generate(args) -> int:
-    from ..world.procgen import ProcgenConfig, generate_course_dict, write_course_yaml
+    from ..world.procgen import ProcgenConfig, generate_course_dict, parse_modules, write_course_yaml
 
-    # --topology-prob is passed only when given, so that every seed gives the course it gave before the option.
-    topo = {} if args.topology_prob is None else {"topology_prob": args.topology_prob}
+    # --topology-prob and --modules are passed only when given, so that every seed gives the course it gave
+    # before the options.
+    optional = {} if args.topology_prob is None else {"topology_prob": args.topology_prob}
+    if args.modules is not None:
+        optional["modules"] = parse_modules(args.modules)
     cfg = ProcgenConfig(movers=not args.no_movers, hall_prob=1.0 if args.hall else 0.0, door_prob=args.door_prob,
-                        **topo)
+                        **optional)
     doc = generate_course_dict(args.seed, args.difficulty, cfg, name=args.name)
     out = write_course_yaml(doc, args.out)
     print(f"wrote {out}: {len(doc['elements'])} elements, {len(doc['areas'])} areas, "
@@ -55,6 +60,7 @@ def register(sub) -> None:
     g.add_argument("--no-movers", action="store_true", help="no moving walls or nets")
     g.add_argument("--hall", action="store_true", help="one hall, as the paper's static and dynamic courses: "
                    "every area the same width, no turns, staircases or corridors")
+    g.add_argument("--modules", default=None, metavar="LIST", help=MODULES_HELP)
     g.add_argument("--door-prob", type=float, default=0.0, metavar="P",
                    help="share of window walls whose opening on the route is a door down to the floor, and of corridors "
                    "with a wall across them holding such a door (default: 0)")

@@ -41,6 +41,8 @@ import argparse
 import math
 from pathlib import Path
 
+from ._common import MODULES_HELP
+
 
 def register(sub) -> None:
     """Add the ``train`` sub-command to the CLI."""
@@ -187,6 +189,7 @@ def register(sub) -> None:
     g.add_argument("--topology-prob", type=float, default=None, metavar="P",
                    help="chance, before each obstacle module after the first, of an L-turn, U-turn or staircase, "
                         "scaled by (0.5 + difficulty) and capped at 0.9 (default: the generator's 0.35)")
+    g.add_argument("--modules", default=None, metavar="LIST", help=MODULES_HELP)
     g.add_argument("--noise-dr", action="store_true", help="camera noise with parameters drawn per episode "
                    "(domain randomisation, paper §6.2)")
     g.add_argument("--course-seed", type=int, default=None, help="course stream seed, 0..9 (default: --seed)")
@@ -262,6 +265,10 @@ def build_procgen_config(args):
         optional["mix_mirror_prob"] = args.mix_mirror_prob
     generator = {k: v for k, v in (("hall_prob", args.hall_prob), ("door_prob", args.door_prob),
                                    ("topology_prob", args.topology_prob)) if v is not None}
+    if args.modules is not None:
+        from ..world.procgen import parse_modules
+
+        generator["modules"] = parse_modules(args.modules)
     if generator:
         from ..world.procgen import ProcgenConfig
 
@@ -345,6 +352,7 @@ COURSE_STREAM_OPTIONS = {
     "hall_prob": "it lays out generated courses",
     "door_prob": "it shapes generated window walls",
     "topology_prob": "it lays out generated courses",
+    "modules": "it picks generated courses' modules",
 }
 """Options (argparse dests) that shape a procgen run's course stream, each with why it needs ``--course procgen``;
 a fresh run's only, since ``--resume`` keeps the run's own stream."""

@@ -17,7 +17,7 @@ import numpy as np
 from ..world.course import Course
 from ..world.course_yaml import load_course
 from ..world.mirror import load_mirrored
-from ..world.procgen import ProcgenConfig, check_probability, generate_course
+from ..world.procgen import ProcgenConfig, check_modules, check_probability, generate_course
 from .noise import NoiseConfig
 
 TEST_SEED_BASE = 1_000_000
@@ -106,6 +106,7 @@ class ProcgenEnvConfig:
         check_probability(self.generator.hall_prob, "ProcgenEnvConfig.generator.hall_prob")
         check_probability(self.generator.door_prob, "ProcgenEnvConfig.generator.door_prob")
         check_probability(self.generator.topology_prob, "ProcgenEnvConfig.generator.topology_prob")
+        check_modules(self.generator, "ProcgenEnvConfig.generator.modules")
 
 
 def random_noise(rng: np.random.Generator, prob: float) -> NoiseConfig:

@@ -52,14 +52,15 @@ import yaml
 
 from ..course import Course
 from .config import (ALL_MODULES, GAP_MIN_M, HALL_HALF_M, OBSTACLE_MODULES, STOREY_M, TOPOLOGY_MODULES,
-                     WALL_T_M, ProcgenConfig, ProcgenError, check_probability)
+                     WALL_T_M, ProcgenConfig, ProcgenError, check_modules, check_probability,
+                     parse_modules)
 from .anywhere import ANYWHERE_TAG, cut_section
 from .layout import _Retry, _build_chain
-from .modules import OBSTACLE_BUILDERS, _Builder, _lerp
+from .modules import _Builder, _lerp
 
 __all__ = ["ALL_MODULES", "GAP_MIN_M", "HALL_HALF_M", "OBSTACLE_MODULES", "STOREY_M", "TOPOLOGY_MODULES",
-           "WALL_T_M", "ProcgenConfig", "ProcgenError", "check_probability", "generate_course", "generate_course_dict",
-           "write_course_yaml"]
+           "WALL_T_M", "ProcgenConfig", "ProcgenError", "check_modules", "check_probability", "generate_course",
+           "generate_course_dict", "parse_modules", "write_course_yaml"]
 
 ROUTE_SPACING_M = 0.1
 """Route sampling step of the generator's clearance check, metres."""
@@ -76,11 +77,6 @@ def _checked(seed: Any, difficulty: Any, config: ProcgenConfig | None) -> Procge
             or not math.isfinite(difficulty) or not 0.0 <= difficulty <= 1.0:
         raise ProcgenError(f"difficulty must be a number in [0, 1], got {difficulty!r}")
     cfg = config or ProcgenConfig()
-    unknown = [m for m in cfg.modules if m not in ALL_MODULES]
-    if unknown:
-        raise ProcgenError(f"unknown modules {unknown} (known: {', '.join(ALL_MODULES)})")
-    if not any(m in OBSTACLE_BUILDERS for m in cfg.modules) and not cfg.modules:
-        raise ProcgenError("modules must name at least one module")
     if not 1 <= cfg.max_storeys <= 4:
         raise ProcgenError(f"max_storeys must be in 1..4, got {cfg.max_storeys}")
     if not 0 <= cfg.min_obstacle_modules <= cfg.max_obstacle_modules <= 20:
@@ -91,6 +87,7 @@ def _checked(seed: Any, difficulty: Any, config: ProcgenConfig | None) -> Procge
     check_probability(cfg.hall_prob, "hall_prob")
     check_probability(cfg.door_prob, "door_prob")
     check_probability(cfg.topology_prob, "topology_prob")
+    check_modules(cfg, "modules")
     if not (math.isfinite(cfg.goal_anywhere_min_m) and cfg.goal_anywhere_min_m > 0):
         raise ProcgenError(f"goal_anywhere_min_m must be > 0, got {cfg.goal_anywhere_min_m}")
     return replace(cfg, difficulty=float(difficulty))

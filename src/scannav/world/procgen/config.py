@@ -48,6 +48,36 @@ def check_probability(value: object, what: str) -> None:
         raise ProcgenError(f"{what} must be a number in [0, 1], got {value!r}")
 
 
+def check_modules(cfg: "ProcgenConfig", what: str) -> None:
+    """Raise :class:`ProcgenError` naming ``what`` unless ``cfg.modules`` is a tuple of names from ``ALL_MODULES``
+    that leaves the generator something to build: at least one module, not only ``movers`` when ``cfg.movers`` is
+    off, and an obstacle module when ``cfg.hall_prob`` > 0 (a one-hall course has no turns or staircases).
+    Checked by the generator and, before any run folder exists, by the env config."""
+    modules = cfg.modules
+    if not isinstance(modules, tuple) or not all(isinstance(m, str) for m in modules):
+        raise ProcgenError(f"{what} must be a tuple of module names, got {modules!r}")
+    unknown = sorted({m for m in modules if m not in ALL_MODULES})
+    if unknown:
+        raise ProcgenError(f"{what}: unknown modules {unknown} (known: {', '.join(ALL_MODULES)})")
+    obstacles = [m for m in modules if m in OBSTACLE_MODULES and (cfg.movers or m != "movers")]
+    if not obstacles and not any(m in TOPOLOGY_MODULES for m in modules):
+        raise ProcgenError(f"{what} must name at least one module"
+                           + (" other than movers, since movers are off" if modules else "") + f", got {modules!r}")
+    if not obstacles and isinstance(cfg.hall_prob, (int, float)) and cfg.hall_prob > 0:
+        raise ProcgenError(f"{what} names no obstacle module, so the one-hall courses of hall_prob "
+                           f"{cfg.hall_prob} would be empty, got {modules!r}")
+
+
+def parse_modules(text: str) -> tuple[str, ...]:
+    """Module names from a comma-separated list (``scannav courses generate --modules``, ``scannav train
+    --modules``): ``"trees,movers,movers"`` -> ``("trees", "movers", "movers")``; spaces around names are dropped.
+    A name given twice is drawn twice as often. Raises :class:`ProcgenError` for an empty name."""
+    names = tuple(n.strip() for n in text.split(","))
+    if not names or any(not n for n in names):
+        raise ProcgenError(f"--modules must be a comma-separated list of module names, got {text!r}")
+    return names
+
+
 @dataclass(frozen=True)
 class ProcgenConfig:
     """Generator settings; ``difficulty`` scales module count, obstacle density and gap tightness."""
@@ -55,7 +85,10 @@ class ProcgenConfig:
     difficulty: float = 0.5
     """In [0, 1]: 0 = few sparse modules with wide gaps, 1 = many dense modules with tight gaps."""
     modules: tuple[str, ...] = ALL_MODULES
-    """Module vocabulary to draw from (names from ``ALL_MODULES``)."""
+    """Module vocabulary to draw from (names from ``ALL_MODULES``). Each obstacle module of a chain is drawn
+    uniformly from the obstacle names in this tuple, and each turn or staircase from its topology names, so a
+    name given twice is drawn twice as often: ``("trees", "movers", "movers")`` makes two thirds of the
+    obstacle modules movers. Without topology names a chain runs straight on one storey."""
     min_obstacle_modules: int = 2
     """Obstacle modules at difficulty 0."""
     max_obstacle_modules: int = 7
