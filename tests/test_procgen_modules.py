@@ -95,3 +95,11 @@ def test_help_and_docs_name_every_module():
     para = doc.split("**Which modules**")[1].split("\n\n")[0]
     names = re.findall(r"`([a-z_]+)`", para.split("The names are")[1].split("(`ALL_MODULES`")[0])
     assert tuple(names) == ALL_MODULES
+
+
+def test_every_obstacle_name_has_a_builder():
+    # The layout draws from obstacle_vocabulary (names from OBSTACLE_MODULES) and builds through OBSTACLE_BUILDERS.
+    from scannav.world.procgen.config import OBSTACLE_MODULES
+    from scannav.world.procgen.modules import OBSTACLE_BUILDERS
+
+    assert set(OBSTACLE_BUILDERS) == set(OBSTACLE_MODULES)

@@ -48,6 +48,12 @@ def check_probability(value: object, what: str) -> None:
         raise ProcgenError(f"{what} must be a number in [0, 1], got {value!r}")
 
 
+def obstacle_vocabulary(cfg: "ProcgenConfig") -> list[str]:
+    """The obstacle names of ``cfg.modules`` the chain draws from, in order and with repeats (``movers`` dropped
+    when ``cfg.movers`` is off); used by the layout and by :func:`check_modules`."""
+    return [m for m in cfg.modules if m in OBSTACLE_MODULES and (cfg.movers or m != "movers")]
+
+
 def check_modules(cfg: "ProcgenConfig", what: str) -> None:
     """Raise :class:`ProcgenError` naming ``what`` unless ``cfg.modules`` is a tuple of names from ``ALL_MODULES``
     that leaves the generator something to build: at least one module, not only ``movers`` when ``cfg.movers`` is
@@ -59,7 +65,7 @@ def check_modules(cfg: "ProcgenConfig", what: str) -> None:
     unknown = sorted({m for m in modules if m not in ALL_MODULES})
     if unknown:
         raise ProcgenError(f"{what}: unknown modules {unknown} (known: {', '.join(ALL_MODULES)})")
-    obstacles = [m for m in modules if m in OBSTACLE_MODULES and (cfg.movers or m != "movers")]
+    obstacles = obstacle_vocabulary(cfg)
     if not obstacles and not any(m in TOPOLOGY_MODULES for m in modules):
         raise ProcgenError(f"{what} must name at least one module"
                            + (" other than movers, since movers are off" if modules else "") + f", got {modules!r}")
@@ -73,7 +79,7 @@ def parse_modules(text: str) -> tuple[str, ...]:
     --modules``): ``"trees,movers,movers"`` -> ``("trees", "movers", "movers")``; spaces around names are dropped.
     A name given twice is drawn twice as often. Raises :class:`ProcgenError` for an empty name."""
     names = tuple(n.strip() for n in text.split(","))
-    if not names or any(not n for n in names):
+    if any(not n for n in names):
         raise ProcgenError(f"--modules must be a comma-separated list of module names, got {text!r}")
     return names
 

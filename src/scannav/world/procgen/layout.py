@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import TOPOLOGY_CHAIN_PROB, TOPOLOGY_MODULES, TOPOLOGY_PROB_CAP, WALL_T_M
+from .config import TOPOLOGY_CHAIN_PROB, TOPOLOGY_MODULES, TOPOLOGY_PROB_CAP, WALL_T_M, obstacle_vocabulary
 from .modules import OBSTACLE_BUILDERS, Module, _Builder, _corner, _goal_module, _lerp, _rounded, _stairs
 
 # --------------------------------------------------------------------------- placing modules
@@ -185,7 +185,7 @@ def _transform_mover(mv: dict[str, Any], pose: _Pose) -> dict[str, Any]:
 def _plan(b: _Builder) -> list[tuple[str, str]]:
     """The module sequence: obstacle modules with turns and staircases between them."""
     cfg, rng = b.cfg, b.rng
-    vocab = [m for m in cfg.modules if m in OBSTACLE_BUILDERS and (cfg.movers or m != "movers")]
+    vocab = obstacle_vocabulary(cfg)
     topo = [m for m in cfg.modules if m in TOPOLOGY_MODULES]
     if b.hall_half_m is not None:  # one hall (ProcgenConfig.hall_prob): straight on, one width, no building interiors
         vocab, topo = [m for m in vocab if m != "corridor"] or vocab, []
