@@ -236,7 +236,7 @@ def test_cli_help_quotes_the_library_defaults(capsys):
     defaults = inspect.signature(V.validate).parameters
     for opt in cli_validate.ROW_OPTIONS:
         d = defaults[opt].default
-        shown = ",".join(map(str, d)) if isinstance(d, tuple) else str(d)
+        shown = (",".join(map(str, d)) or "none") if isinstance(d, tuple) else str(d)
         assert f"(default {shown})" in text, (opt, shown)
     assert "{onnx,pt}" in text and V.FLOWN_AS == ("onnx", "pt")
 

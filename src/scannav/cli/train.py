@@ -179,6 +179,9 @@ def register(sub) -> None:
     g.add_argument("--mix-mirror-prob", type=float, default=None, metavar="P",
                    help="share of the --mix episodes flown on the course's mirror image (y -> -y), so that its "
                         "turns cannot be learned by heart (default: 0)")
+    g.add_argument("--recolor-prob", type=float, default=None, metavar="P",
+                   help="share of courses, generated and --mix, flown repainted from a random palette of 1-4 colours "
+                        "(the goal sign keeps its H), so that obstacles are learned from depth, not colour (default: 0)")
     g.add_argument("--hall-prob", type=float, default=None, metavar="P",
                    help="share of generated courses laid out as one hall, as the paper's static and dynamic courses "
                         "(one width, open junctions, no turns, stairs or corridors; default: 0)")
@@ -263,6 +266,8 @@ def build_procgen_config(args):
     optional = {} if args.goal_anywhere_prob is None else {"goal_anywhere_prob": args.goal_anywhere_prob}
     if args.mix_mirror_prob is not None:
         optional["mix_mirror_prob"] = args.mix_mirror_prob
+    if args.recolor_prob is not None:
+        optional["recolor_prob"] = args.recolor_prob
     generator = {k: v for k, v in (("hall_prob", args.hall_prob), ("door_prob", args.door_prob),
                                    ("topology_prob", args.topology_prob)) if v is not None}
     if args.modules is not None:
@@ -349,6 +354,7 @@ def build_ray_config(args):
 
 COURSE_STREAM_OPTIONS = {
     "mix_mirror_prob": "it mirrors the --mix courses",
+    "recolor_prob": "it repaints the courses it draws",
     "hall_prob": "it lays out generated courses",
     "door_prob": "it shapes generated window walls",
     "topology_prob": "it lays out generated courses",

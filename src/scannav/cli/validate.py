@@ -72,7 +72,8 @@ def cmd_validate(args) -> int:
     return 0
 
 
-ROW_OPTIONS = ("episodes", "fixed_episodes", "difficulties", "courses", "mirrored", "hall_difficulties")
+ROW_OPTIONS = ("episodes", "fixed_episodes", "difficulties", "courses", "mirrored", "hall_difficulties", "repainted",
+               "repainted_difficulties")
 """Options passed to :func:`scannav.eval.validation.validate` only when given. The library is not imported
 here, so that building the parser stays cheap for every ``scannav`` command."""
 
@@ -91,6 +92,10 @@ def register(sub) -> None:
                    "(default static,dynamic,unknown,corridor,slalom,tiny)")
     p.add_argument("--mirrored", type=_names, help="comma-separated fixed courses also flown as their mirror image "
                    "(y -> -y), '' for none (default static,dynamic,slalom,tiny)")
+    p.add_argument("--repainted", type=_names, help="comma-separated fixed courses also flown repainted, each episode "
+                   "from its own random palette of 1-4 colours (the goal sign keeps its H), '' for none (default none)")
+    p.add_argument("--repainted-difficulties", type=_floats, help="comma-separated difficulties of generated "
+                   "validation courses also flown repainted, '' for none (default none)")
     p.add_argument("--as", dest="flown_as", choices=("onnx", "pt"), default="onnx",
                    help="fly a .pt from its ONNX export (default) or from the checkpoint")
     p.add_argument("--noise", default="off", help="camera noise profile: off (default) or kinect")

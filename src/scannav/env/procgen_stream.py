@@ -17,6 +17,7 @@ import numpy as np
 from ..world.course import Course
 from ..world.course_yaml import load_course
 from ..world.mirror import load_mirrored
+from ..world.recolor import recolor_course
 from ..world.procgen import ProcgenConfig, check_modules, check_probability, generate_course
 from .noise import NoiseConfig
 
@@ -32,6 +33,14 @@ ANYWHERE_DRAW_TAG = 0xA11
 """Whether generator seed ``g`` gives a goals-anywhere course is ``default_rng([g, ANYWHERE_DRAW_TAG])``'s draw."""
 MIRRORED = "mirrored"
 """The third entry of the spec of a mirrored fixed course: ``("fixed", name, "mirrored")``."""
+RECOLOR = "recolor:"
+"""The last entry of the spec of a repainted course is ``f"recolor:{k}"``, palette seed ``k``
+(:func:`scannav.world.recolor.recolor_course`)."""
+RECOLOR_DRAW_TAG = 0xC01
+"""Whether generator seed ``g`` gives a repainted course is ``default_rng([g, RECOLOR_DRAW_TAG])``'s draw;
+its palette seed is ``g``."""
+FIXED_PALETTES = 1000
+"""A repainted fixed course's palette seed is drawn from [0, FIXED_PALETTES)."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +86,12 @@ class ProcgenEnvConfig:
     """Share of generated courses cut to a random route section, start and goal anywhere and no H sign
     (``ProcgenConfig.goal_anywhere``), for the goal-conditioned navigator; whether a course is one is drawn
     per generator seed, apart from the stream's draws (0 leaves every stream as it was)."""
+    recolor_prob: float = 0.0
+    """Share of courses, generated and fixed, flown repainted from a random palette of 1-4 colours
+    (:func:`scannav.world.recolor.recolor_course`; the goal sign keeps its H), so that a policy learns
+    obstacles from depth and shading, not from the generator's colours. For a generated course it is drawn
+    per generator seed, for a fixed one per episode, apart from the stream's other draws (0 leaves every
+    stream as it was)."""
     generator: ProcgenConfig = field(default_factory=ProcgenConfig)
     """Generator settings (its ``difficulty`` is replaced per course)."""
 
@@ -86,7 +101,7 @@ class ProcgenEnvConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < TEST_SEED_BASE // STREAM_STRIDE:
             bad("seed", f"must be an integer in [0, {TEST_SEED_BASE // STREAM_STRIDE})")
         for name in ("difficulty", "difficulty_spread", "mix_prob", "mix_mirror_prob", "curriculum_up",
-                     "curriculum_down", "curriculum_step", "noise_prob", "goal_anywhere_prob"):
+                     "curriculum_down", "curriculum_step", "noise_prob", "goal_anywhere_prob", "recolor_prob"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= 1):
                 bad(name, "must be a number in [0, 1]")
@@ -141,16 +156,20 @@ class CourseStream:
             self.course(spec)
 
     # A spec names a course reproducibly: ("gen", generator seed, difficulty), ("gen", seed, difficulty,
-    # "anywhere") for a goals-anywhere course, ("fixed", name), or ("fixed", name, "mirrored").
+    # "anywhere") for a goals-anywhere course, ("fixed", name), or ("fixed", name, "mirrored"); any of them
+    # may end in "recolor:<palette seed>" for a repainted course.
     def _new_spec(self) -> tuple:
         cfg = self.cfg
         d = float(np.clip(self.difficulty - self.rng.uniform(0.0, cfg.difficulty_spread), 0.0, 1.0))
         seed = cfg.seed * STREAM_STRIDE + self.next_k % STREAM_STRIDE
         self.next_k += 1
+        spec: tuple = ("gen", int(seed), round(d, 4))
         p = cfg.goal_anywhere_prob
         if p > 0 and np.random.default_rng([int(seed), ANYWHERE_DRAW_TAG]).random() < p:
-            return ("gen", int(seed), round(d, 4), ANYWHERE)
-        return ("gen", int(seed), round(d, 4))
+            spec += (ANYWHERE,)
+        if cfg.recolor_prob > 0 and np.random.default_rng([int(seed), RECOLOR_DRAW_TAG]).random() < cfg.recolor_prob:
+            spec += (f"{RECOLOR}{int(seed)}",)
+        return spec
 
     def is_cached(self, spec: tuple) -> bool:
         """Whether the course of ``spec`` is held (in the pool, a fixed course, or not yet pruned)."""
@@ -159,13 +178,16 @@ class CourseStream:
     def course(self, spec: tuple) -> Course:
         """The course a spec names (generated or loaded once, then cached while in use)."""
         if spec not in self._cache:
-            if spec[0] == "gen":
-                gen = replace(self.cfg.generator, goal_anywhere=True) if spec[3:] == (ANYWHERE,) else self.cfg.generator
-                self._cache[spec] = generate_course(spec[1], spec[2], gen)
-            elif spec[2:] == (MIRRORED,):
-                self._cache[spec] = load_mirrored(spec[1])
+            palette = recolor_seed(spec)
+            base = spec[:-1] if palette is not None else spec
+            if base[0] == "gen":
+                gen = replace(self.cfg.generator, goal_anywhere=True) if base[3:] == (ANYWHERE,) else self.cfg.generator
+                course = generate_course(base[1], base[2], gen)
+            elif base[2:] == (MIRRORED,):
+                course = load_mirrored(base[1])
             else:
-                self._cache[spec] = load_course(spec[1])
+                course = load_course(base[1])
+            self._cache[spec] = course if palette is None else recolor_course(course, palette)
         return self._cache[spec]
 
     def draw(self) -> tuple:
@@ -174,9 +196,12 @@ class CourseStream:
         if cfg.mix_courses and self.rng.random() < cfg.mix_prob:
             name = cfg.mix_courses[int(self.rng.integers(len(cfg.mix_courses)))]
             # Drawn only when asked for, so that a stream without mirroring makes the same draws as before.
+            spec: tuple = ("fixed", name)
             if cfg.mix_mirror_prob > 0 and self.rng.random() < cfg.mix_mirror_prob:
-                return ("fixed", name, MIRRORED)
-            return ("fixed", name)
+                spec += (MIRRORED,)
+            if cfg.recolor_prob > 0 and self.rng.random() < cfg.recolor_prob:
+                spec += (f"{RECOLOR}{int(self.rng.integers(FIXED_PALETTES))}",)
+            return spec
         if cfg.pool_size == 0:
             return self._new_spec()
         return self.pool[int(self.rng.integers(len(self.pool)))]
@@ -202,7 +227,8 @@ class CourseStream:
             self.pool.pop(0)
             self.pool.append(self._new_spec())
         keep = set(self.pool) | in_use
-        for spec in [s for s in self._cache if s not in keep and s[0] == "gen"]:  # fixed courses stay loaded
+        # Fixed courses stay loaded; repainted ones are as many as their palettes, so they go like generated ones.
+        for spec in [s for s in self._cache if s not in keep and (s[0] == "gen" or recolor_seed(s) is not None)]:
             del self._cache[spec]
 
     def state_dict(self) -> dict:
@@ -218,8 +244,21 @@ class CourseStream:
         self.pool = [_spec(s) for s in state["pool"]]
 
 
+def recolor_seed(spec: tuple) -> int | None:
+    """The palette seed of a repainted course's spec, or None for a course flown in its own colours."""
+    last = spec[-1]
+    if isinstance(last, str) and last.startswith(RECOLOR):
+        return int(last[len(RECOLOR):])
+    return None
+
+
 def _spec(s) -> tuple:
     """A spec from its checkpoint form (a list)."""
+    s = list(s)
+    tail: tuple = ()
+    if isinstance(s[-1], str) and s[-1].startswith(RECOLOR):
+        tail = (f"{RECOLOR}{int(s[-1][len(RECOLOR):])}",)
+        s = s[:-1]
     if s[0] != "gen":
-        return ("fixed", str(s[1])) + ((MIRRORED,) if len(s) > 2 and s[2] == MIRRORED else ())
-    return ("gen", int(s[1]), float(s[2])) + ((ANYWHERE,) if len(s) > 3 and s[3] == ANYWHERE else ())
+        return ("fixed", str(s[1])) + ((MIRRORED,) if len(s) > 2 and s[2] == MIRRORED else ()) + tail
+    return ("gen", int(s[1]), float(s[2])) + ((ANYWHERE,) if len(s) > 3 and s[3] == ANYWHERE else ()) + tail

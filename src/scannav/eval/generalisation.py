@@ -49,6 +49,7 @@ from typing import Mapping, Sequence
 from ..env.noise import NoiseConfig
 from ..env.procgen_env import STREAM_STRIDE, TEST_SEED_BASE
 from ..world.mirror import load_mirrored
+from ..world.recolor import recolor_course
 from .episodes import EpisodeRecord, fly_episode
 from .evaluate import EvalResult, end_sites, make_eval_env, policy_env_config, summarize
 
@@ -107,6 +108,10 @@ class CourseSpec:
     mirrored: bool = False
     """Fly the fixed course's mirror image (y -> -y, :func:`scannav.world.mirror.mirror_course`) instead:
     a course the policy has not learned by heart even when it trained on the course itself."""
+    repainted: bool = False
+    """Fly every episode's course repainted from a random palette (:func:`scannav.world.recolor.recolor_course`):
+    a generated course with palette seed = its generator seed, the fixed course with palette seed =
+    the episode's reset seed. Same geometry, so the row tells how much a policy leans on colour."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.label, str) or not self.label.strip():
@@ -137,6 +142,8 @@ class CourseSpec:
             raise ValueError(f"CourseSpec {self.label!r}: final_goal_only must be a bool, got {self.final_goal_only!r}")
         if not isinstance(self.mirrored, bool):
             raise ValueError(f"CourseSpec {self.label!r}: mirrored must be a bool, got {self.mirrored!r}")
+        if not isinstance(self.repainted, bool):
+            raise ValueError(f"CourseSpec {self.label!r}: repainted must be a bool, got {self.repainted!r}")
         if not isinstance(self.hall, bool) or (self.hall and self.difficulty is None):
             raise ValueError(f"CourseSpec {self.label!r}: hall must be a bool and needs difficulty (generated "
                              f"courses), got hall={self.hall!r}")
@@ -292,7 +299,17 @@ def generated_course(spec: CourseSpec, seed: int):
     """The generated test course ``seed`` of row ``spec`` (its difficulty, and one hall where ``spec.hall``)."""
     from ..world.procgen import ProcgenConfig, generate_course
 
-    return generate_course(seed, spec.difficulty, ProcgenConfig(hall_prob=1.0) if spec.hall else None)
+    course = generate_course(seed, spec.difficulty, ProcgenConfig(hall_prob=1.0) if spec.hall else None)
+    return recolor_course(course, seed) if spec.repainted else course
+
+
+def fixed_course(spec: CourseSpec, episode: int):
+    """The fixed course of row ``spec`` as episode ``episode`` flies it: mirrored where ``spec.mirrored``,
+    repainted with palette seed ``spec.episode_seed_base + episode`` where ``spec.repainted``."""
+    from ..world.course_yaml import load_course
+
+    course = load_mirrored(spec.course) if spec.mirrored else load_course(spec.course)
+    return recolor_course(course, spec.episode_seed_base + episode) if spec.repainted else course
 
 
 def _check_waypoints(spec: CourseSpec, env) -> None:
@@ -335,6 +352,21 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
             finally:
                 env.close()
             records.append(rec)
+            if progress is not None:
+                progress.update(1)
+    elif spec.repainted:  # a new palette, so a new scene, every episode
+        base = fixed_course(dataclasses.replace(spec, repainted=False), 0)
+        for k in range(spec.episodes):
+            env = make_eval_env(recolor_course(base, spec.episode_seed_base + k), cfg)
+            try:
+                if k == 0:
+                    policy.check_compatible(env.observation_space)
+                    _check_waypoints(spec, env)
+                records.append(fly_episode(env, fn, seed=spec.episode_seed_base + k))
+                extra.append(_waypoint_ends(env))
+                sites += end_sites(records[-1:], env)
+            finally:
+                env.close()
             if progress is not None:
                 progress.update(1)
     else:

@@ -57,6 +57,12 @@ DEFAULT_MIRRORED_COURSES = ("static", "dynamic", "slalom", "tiny")
 shipped general flew static at 60-70% and its mirror image at 0%, so a course a policy trained on says little
 about a course built from the same elements (reports/notes.md). Corridor is its own mirror image; unknown's
 rows already take the longest."""
+DEFAULT_REPAINTED_COURSES = ()
+"""Fixed courses also flown repainted (``--repainted``), every episode from its own random palette
+(:func:`scannav.world.recolor.recolor_course`); none by default, so the default rows stay those every earlier
+candidate was chosen on."""
+DEFAULT_REPAINTED_DIFFICULTIES = ()
+"""Difficulties of generated validation courses also flown repainted (``--repainted-difficulties``)."""
 FLOWN_AS = ("onnx", "pt")
 """How a ``.pt`` candidate is flown: from its ONNX export (default) or from the checkpoint itself."""
 
@@ -66,35 +72,43 @@ def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int =
                      courses: Sequence[str] = DEFAULT_FIXED_COURSES,
                      waypoint_spacing_m: float = ROW_WAYPOINT_SPACING_M,
                      mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES,
-                     hall_difficulties: Sequence[float] = DEFAULT_HALL_DIFFICULTIES) -> list[CourseSpec]:
+                     hall_difficulties: Sequence[float] = DEFAULT_HALL_DIFFICULTIES,
+                     repainted: Sequence[str] = DEFAULT_REPAINTED_COURSES,
+                     repainted_difficulties: Sequence[float] = DEFAULT_REPAINTED_DIFFICULTIES) -> list[CourseSpec]:
     """The validation rows for a policy with (``goal_input``) or without a goal input.
 
     ``episodes`` generated courses per difficulty, ``fixed_episodes`` episodes per fixed course (0 leaves
     the fixed courses out), of each of ``courses`` and then of the mirror image of each of ``mirrored``
     (rows labelled "<course>, mirrored"). On ``unknown`` a goal-conditioned policy gets waypoints every
     ``waypoint_spacing_m`` of the route. ``hall_difficulties`` add rows of ``episodes`` one-hall courses
-    ("procgen hall d=<d>"), on the same generator seeds. ValueError names a bad argument."""
+    ("procgen hall d=<d>"), on the same generator seeds. ``repainted_difficulties`` and ``repainted`` add rows
+    of the same generated courses and fixed courses repainted from random palettes ("..., repainted"). ValueError
+    names a bad argument."""
     for name, n, lo in (("episodes", episodes, 1), ("fixed_episodes", fixed_episodes, 0)):
         if isinstance(n, bool) or not isinstance(n, int) or not lo <= n <= MAX_VALIDATION_EPISODES:
             raise ValueError(f"validation: {name} must be an integer in [{lo}, {MAX_VALIDATION_EPISODES}], got {n!r}")
-    if not difficulties and not hall_difficulties and (fixed_episodes == 0 or not (courses or mirrored)):
+    if not difficulties and not hall_difficulties and not repainted_difficulties and \
+            (fixed_episodes == 0 or not (courses or mirrored or repainted)):
         raise ValueError("validation: no rows (no difficulties, and no fixed courses or fixed_episodes=0)")
     specs = []
-    for d, hall in [(d, False) for d in difficulties] + [(d, True) for d in hall_difficulties]:
+    for d, hall, paint in ([(d, False, False) for d in difficulties] + [(d, True, False) for d in hall_difficulties]
+                           + [(d, False, True) for d in repainted_difficulties]):
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or not 0 <= d <= 1:
             raise ValueError(f"validation: difficulty must be a number in [0, 1], got {d!r}")
-        specs.append(CourseSpec(f"procgen {'hall ' if hall else ''}d={float(d):.1f}", difficulty=float(d),
-                                episodes=episodes, seed_base=VALIDATION_SEED_BASE,
-                                episode_seed_base=VALIDATION_EPISODE_SEED_BASE, hall=hall))
+        specs.append(CourseSpec(f"procgen {'hall ' if hall else ''}d={float(d):.1f}" + (", repainted" if paint else ""),
+                                difficulty=float(d), episodes=episodes, seed_base=VALIDATION_SEED_BASE,
+                                episode_seed_base=VALIDATION_EPISODE_SEED_BASE, hall=hall, repainted=paint))
     if fixed_episodes:
-        for c, mirror in [(c, False) for c in courses] + [(c, True) for c in mirrored]:
+        for c, mirror, paint in ([(c, False, False) for c in courses] + [(c, True, False) for c in mirrored]
+                                 + [(c, False, True) for c in repainted]):
             if not isinstance(c, str) or not c.strip():
                 raise ValueError(f"validation: a fixed course must be a course name or YAML path, got {c!r}")
             waypoints = goal_input and c == "unknown"
             label = f"{c}, {waypoint_spacing_m:g} m waypoints" if waypoints else c
-            specs.append(CourseSpec(label + (", mirrored" if mirror else ""), course=c, episodes=fixed_episodes,
+            specs.append(CourseSpec(label + (", mirrored" if mirror else "") + (", repainted" if paint else ""),
+                                    course=c, episodes=fixed_episodes,
                                     waypoint_spacing_m=waypoint_spacing_m if waypoints else None,
-                                    episode_seed_base=VALIDATION_EPISODE_SEED_BASE, mirrored=mirror))
+                                    episode_seed_base=VALIDATION_EPISODE_SEED_BASE, mirrored=mirror, repainted=paint))
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         raise ValueError(f"validation: rows must be unique, got {labels}")
@@ -192,7 +206,9 @@ def _load(path: Path, flown_as: str, tmp: Path):
 def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes: int = 20,
              difficulties: Sequence[float] = DEFAULT_DIFFICULTIES, courses: Sequence[str] = DEFAULT_FIXED_COURSES,
              mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES,
-             hall_difficulties: Sequence[float] = DEFAULT_HALL_DIFFICULTIES, flown_as: str = "onnx",
+             hall_difficulties: Sequence[float] = DEFAULT_HALL_DIFFICULTIES,
+             repainted: Sequence[str] = DEFAULT_REPAINTED_COURSES,
+             repainted_difficulties: Sequence[float] = DEFAULT_REPAINTED_DIFFICULTIES, flown_as: str = "onnx",
              noise: NoiseConfig = NOISE_OFF, noise_name: str = "off",
              max_steps: int | None = None, progress=None, on_result=None) -> list[CandidateResult]:
     """Fly every candidate of ``paths`` (:func:`expand_candidates`) on its :func:`validation_specs`.
@@ -210,7 +226,8 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
             t0 = time.perf_counter()
             policy, how = _load(p, flown_as, Path(td))
             specs = validation_specs(has_goal_input(policy), episodes, fixed_episodes, difficulties, courses,
-                                     mirrored=mirrored, hall_difficulties=hall_difficulties)
+                                     mirrored=mirrored, hall_difficulties=hall_difficulties, repainted=repainted,
+                                     repainted_difficulties=repainted_difficulties)
             loaded.append((p, policy, how, specs, time.perf_counter() - t0))
         for p, policy, how, specs, t_load in loaded:
             t0 = time.perf_counter()

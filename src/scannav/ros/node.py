@@ -53,7 +53,7 @@ from .goal_input import HOLD_REASONS, waypoints_from_goal, waypoints_from_path
 from .image_codec import decode_depth_m, decode_rgb
 from .online.config import add_learn_args, learn_requested, learner_config_from_args
 from .safety import SafetyConfig
-from .topics import Topics, add_topic_args, topics_from_args
+from .topics import Topics, add_topic_args, stop_and_unregister, topics_from_args
 
 IMAGE_BUFF_BYTES = 2 ** 24
 """Subscriber socket buffer: large enough for several full-size frames, so queue_size=1 really keeps the newest."""
@@ -297,14 +297,8 @@ class PolicyNode:
 
     def shutdown(self) -> None:
         """Stop ticking and unregister subscribers and publishers."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        for s in self._subs:
-            s.unregister()
-        for p in (self.pub_pose, self.pub_traj, self.pub_dist, self.pub_coll, self.pub_diag):
-            if p is not None:
-                p.unregister()
+        stop_and_unregister(self._stop, self._thread, self._subs,
+                            (self.pub_pose, self.pub_traj, self.pub_dist, self.pub_coll, self.pub_diag))
 
 
 def build_parser() -> argparse.ArgumentParser:

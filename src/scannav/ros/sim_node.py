@@ -46,7 +46,7 @@ from scannav.sensors.camera import rot_body_optical
 
 from . import msgs
 from .sim_world import TickedWorld
-from .topics import Topics, add_topic_args, topics_from_args
+from .topics import Topics, add_topic_args, stop_and_unregister, topics_from_args
 
 
 @dataclass(frozen=True)
@@ -194,15 +194,9 @@ class SimNode:
 
     def shutdown(self) -> None:
         """Stop the physics thread and unregister topics."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        for s in self._subs:
-            s.unregister()
-        for p in (self.pub_odom, self.pub_rgb, self.pub_depth, self.pub_info, self.pub_gt, self.pub_tf,
-                  self.pub_tf_static, self.pub_path):
-            if p is not None:
-                p.unregister()
+        stop_and_unregister(self._stop, self._thread, self._subs,
+                            (self.pub_odom, self.pub_rgb, self.pub_depth, self.pub_info, self.pub_gt, self.pub_tf,
+                             self.pub_tf_static, self.pub_path))
 
 
 def build_parser() -> argparse.ArgumentParser:

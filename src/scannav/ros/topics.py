@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass, fields, replace
+from typing import Iterable
 
 
 @dataclass(frozen=True)
@@ -72,3 +73,17 @@ def topics_from_args(args: argparse.Namespace) -> Topics:
     """The :class:`Topics` given by :func:`add_topic_args` options."""
     kw = {f.name: getattr(args, f"topic_{f.name}") for f in fields(Topics) if hasattr(args, f"topic_{f.name}")}
     return replace(Topics(), mav=args.mav, **kw)
+
+
+def stop_and_unregister(stop, thread, subscribers: Iterable, publishers: Iterable) -> None:
+    """A node's shutdown: set the ``stop`` event, join its ``thread`` (None: none started) for up to 2 s, then
+    unregister every subscriber and every publisher that is not None (duck-typed ``unregister()``, so no ROS
+    import here)."""
+    stop.set()
+    if thread is not None:
+        thread.join(timeout=2.0)
+    for s in subscribers:
+        s.unregister()
+    for p in publishers:
+        if p is not None:
+            p.unregister()
