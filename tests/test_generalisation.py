@@ -102,7 +102,8 @@ def flown_nav():
 def test_test_course_seeds_are_disjoint_from_training():
     specs = G.default_specs(EPISODES)
     gen = [s for s in specs if s.procgen]
-    assert [(s.difficulty, s.hall) for s in gen] == [(0.5, False), (1.0, False), (0.5, True)]
+    assert [(s.difficulty, s.hall, s.repainted) for s in gen] == [(0.5, False, False), (1.0, False, False),
+                                                                   (0.5, True, False), (0.5, False, True)]
     train = G.training_seed_range()
     assert train.stop == TEST_SEED_BASE  # every stream ProcgenEnvConfig allows stays below the test seeds
     for s in gen:
@@ -136,7 +137,8 @@ def test_rows_flown(flown):
     rows, seen = flown
     labels = [s.label for s in G.default_specs(EPISODES) if not s.needs_goal]
     assert labels == ["unknown", "procgen d=0.5", "procgen d=1.0", "procgen hall d=0.5", "static", "dynamic",
-                      "static, mirrored", "dynamic, mirrored"] + EXAMPLE_LABELS
+                      "static, mirrored", "dynamic, mirrored", "procgen d=0.5, repainted",
+                      "static, repainted"] + EXAMPLE_LABELS
     assert [(r.spec.label, r.noise) for r in rows] == [(lb, n) for lb in labels for n in ("off", "kinect")]
     for r in rows:
         # The example rows fly a fifth of the episodes, at least one.
@@ -149,14 +151,17 @@ def test_rows_flown(flown):
             if r.spec.procgen:
                 assert e["course_seed"] == TEST_SEED_BASE + k
                 hall = "_hall" if r.spec.hall else ""
-                assert e["course_name"] == f"procgen_s{TEST_SEED_BASE + k}_d{r.spec.difficulty:g}{hall}"
+                paint = f"_recolor{TEST_SEED_BASE + k}" if r.spec.repainted else ""
+                assert e["course_name"] == f"procgen_s{TEST_SEED_BASE + k}_d{r.spec.difficulty:g}{hall}{paint}"
     # Every env flown started at the course start; the Kinect rows' envs had the issue's noise, the others none.
     assert all(cfg.start.mode == "D" and not cfg.goal_obs for _, cfg, _ in seen)
     kinect = [cfg.noise for _, cfg, _ in seen if cfg.noise.enabled]
     assert kinect and all(n == ISSUE_KINECT for n in kinect)
     flown_names = {name for name, _, _ in seen}
     assert {"unknown", "static", "dynamic"} | {f"example_{n}" for n in EXAMPLE_NAMES} <= flown_names
-    assert sum(name.startswith("procgen_s") for name, cfg, _ in seen if cfg.noise.enabled) == 3 * EPISODES
+    assert sum(name.startswith("procgen_s") for name, cfg, _ in seen if cfg.noise.enabled) == 4 * EPISODES
+    # The repainted static row builds one env per episode, each in its own palette.
+    assert {f"static_recolor{k}" for k in range(EPISODES)} <= flown_names
     assert all("waypoint_count" not in e for r in rows for e in r.result.per_episode)
     # The noise changed what the policy saw: the paths differ.
     off, kin = rows[0].records[0].path_world_m, rows[1].records[0].path_world_m
@@ -216,10 +221,11 @@ def test_section_without_general(flown, tmp_path):
     assert body[0][:2] == ["general", "not shipped yet (no general.onnx or general.pt in pol)"]
     assert body[1][:2] == ["navigator", "not shipped yet (no navigator.onnx or navigator.pt in pol)"]
     specialist = [ln for ln in body[2:]]
-    assert len(specialist) == 2 * (8 + N_EXAMPLES) * 2  # 2 policies x (8 course sets + examples) x 2 noise profiles
+    assert len(specialist) == 2 * (10 + N_EXAMPLES) * 2  # 2 policies x (10 course sets + examples) x 2 noise profiles
     assert {ln[2] for ln in specialist} == {"off", "kinect"}
-    assert [ln[1] for ln in specialist[:16:2]] == ["unknown", "procgen d=0.5", "procgen d=1.0", "procgen hall d=0.5",
-                                                   "static", "dynamic", "static, mirrored", "dynamic, mirrored"]
+    assert [ln[1] for ln in specialist[:20:2]] == ["unknown", "procgen d=0.5", "procgen d=1.0", "procgen hall d=0.5",
+                                                   "static", "dynamic", "static, mirrored", "dynamic, mirrored",
+                                                   "procgen d=0.5, repainted", "static, repainted"]
     for ln in specialist:
         assert re.fullmatch(r"\*\*\d+%\*\*", ln[4]) and ln[5] == ln[6] == "-" and ln[11] == "0"
         assert all(re.fullmatch(r"\d+%", c) for c in ln[8:11])
@@ -229,6 +235,8 @@ def test_section_without_general(flown, tmp_path):
     # The waypoint rows are described, but nobody flew them: no summary line for them.
     assert f"- {G.UNKNOWN_WAYPOINTS}: {EPISODES} episodes on the `unknown` course" in md
     assert f"- static, mirrored: {EPISODES} episodes on the mirror image (y -> -y) of the `static` course" in md
+    assert (f"- static, repainted: {EPISODES} episodes on the `static` course (seeds 0..{EPISODES - 1}), each "
+            "episode's course repainted from a random palette of 1-4 colours") in md
     assert f"| {G.UNKNOWN_WAYPOINTS} |" not in md
     assert "none of the" in md and "ground-truth contact" in md
     assert "Where failed episodes ended" in md and "- static / procgen d=0.5 / noise off:" in md
@@ -241,12 +249,12 @@ def test_section_with_general(flown, tmp_path):
                                        tmp_path, SECTIONS[1]))
     body = _table_lines(md)[2:]
     general = [ln for ln in body if ln[0] == "general"]
-    assert len(general) == 2 * (8 + N_EXAMPLES) and len(body) == 3 * 2 * (8 + N_EXAMPLES) + 1  # + the navigator's line
-    # The one-hall, mirrored and example rows have no target (issue 14 sets none for them).
+    assert len(general) == 2 * (10 + N_EXAMPLES) and len(body) == 3 * 2 * (10 + N_EXAMPLES) + 1  # + the navigator's
+    # The one-hall, mirrored, repainted and example rows have no target (issue 14 sets none for them).
     assert [ln[5] for ln in general if ln[2] == "off"] == [">= 50%", ">= 80%", ">= 60%", "-", ">= 90%", ">= 80%",
-                                                           "-", "-"] + ["-"] * N_EXAMPLES
+                                                           "-", "-", "-", "-"] + ["-"] * N_EXAMPLES
     assert [ln[5] for ln in general if ln[2] == "kinect"] == [">= 0.9 x off"] * 3 + ["-"] + \
-        [">= 0.9 x off"] * 2 + ["-", "-"] + ["-"] * N_EXAMPLES
+        [">= 0.9 x off"] * 2 + ["-"] * 4 + ["-"] * N_EXAMPLES
     assert re.search(r"\d+ of 10 general-policy targets met", md)
     assert "| Courses | general (off / Kinect) | static (off / Kinect) | dynamic (off / Kinect) |" in md
     assert "- general: flown from `general.onnx`; trained on general (unknown is zero-shot); goal-blind;" in md
@@ -276,9 +284,9 @@ def test_loading_lists_a_missing_general(tmp_path):
     assert static.goal_input is False and loaded[1][0].goal_input is None
     # The goal-blind static policy flies 8 of the 10 rows (not the two waypoint rows) and the example rows, one
     # episode each at EPISODES = 2.
-    assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * (8 * EPISODES + N_EXAMPLES) * 2
+    assert RG.episodes_to_fly(loaded, G.default_specs(EPISODES)) == 1 * (10 * EPISODES + N_EXAMPLES) * 2
     assert RG.episodes_to_fly(loaded + [(RG.PolicyFlights("navigator", Path("n.pt")), _goal_policy())],
-                              G.default_specs(EPISODES)) == ((8 + 9) * EPISODES + 2 * N_EXAMPLES) * 2
+                              G.default_specs(EPISODES)) == ((10 + 11) * EPISODES + 2 * N_EXAMPLES) * 2
     # The .onnx is preferred where both are shipped (the held-out courses are flown with the .onnx).
     (tmp_path / "static.onnx").write_bytes(b"")
     assert RG.policy_file("static", tmp_path).name == "static.onnx" and RG.policy_file("general", tmp_path) is None
@@ -304,9 +312,10 @@ def test_waypoint_specs_are_validated():
     specs = {s.label: s for s in G.default_specs(EPISODES)}
     assert list(specs) == ["unknown", "unknown, 5 m waypoints", "unknown, final goal only", "procgen d=0.5",
                            "procgen d=1.0", "procgen hall d=0.5", "static", "dynamic", "static, mirrored",
-                           "dynamic, mirrored"] + EXAMPLE_LABELS
-    assert [s.mirrored for s in specs.values()] == [False] * 8 + [True] * 2 + [False] * N_EXAMPLES
-    assert [s.hall for s in specs.values()] == [False] * 5 + [True] + [False] * (4 + N_EXAMPLES)
+                           "dynamic, mirrored", "procgen d=0.5, repainted", "static, repainted"] + EXAMPLE_LABELS
+    assert [s.mirrored for s in specs.values()] == [False] * 8 + [True] * 2 + [False] * (2 + N_EXAMPLES)
+    assert [s.hall for s in specs.values()] == [False] * 5 + [True] + [False] * (6 + N_EXAMPLES)
+    assert [s.repainted for s in specs.values()] == [False] * 10 + [True] * 2 + [False] * N_EXAMPLES
     wp, final, plain = specs[G.UNKNOWN_WAYPOINTS], specs[G.UNKNOWN_FINAL_GOAL], specs["unknown"]
     assert wp.waypoint_spacing_m == 5.0 and wp.spacing_m() == 5.0 and wp.needs_goal and wp.course == "unknown"
     assert final.final_goal_only and final.spacing_m() == G.FINAL_GOAL_ONLY_SPACING_M and final.needs_goal
@@ -339,7 +348,8 @@ def test_goal_blind_policy_skips_the_waypoint_rows():
     assert not G.has_goal_input(blind) and G.has_goal_input(_goal_policy())
     assert [s.label for s in G.specs_for(blind, specs)] == ["unknown", "procgen d=0.5", "procgen d=1.0",
                                                            "procgen hall d=0.5", "static", "dynamic",
-                                                           "static, mirrored", "dynamic, mirrored"] + EXAMPLE_LABELS
+                                                           "static, mirrored", "dynamic, mirrored",
+                                                           "procgen d=0.5, repainted", "static, repainted"] + EXAMPLE_LABELS
     assert [s.label for s in G.specs_for(_goal_policy(), specs)] == [s.label for s in specs[1:]]
     goal_rows = [s for s in specs if s.needs_goal]
     with pytest.raises(ValueError, match="flies none of the specs"):
@@ -430,7 +440,7 @@ def test_section_with_navigator(flown, flown_nav, tmp_path):
     assert [(ln[1], ln[2]) for ln in nav] == [(s.label, n) for s in G.default_specs(EPISODES)[1:]
                                               for n in ("off", "kinect")]
     assert [ln[5] for ln in nav if ln[2] == "off"] == [">= 90%", "-", ">= 95%", ">= 85%", "-", ">= 95%", ">= 90%",
-                                                       "-", "-"] + ["-"] * N_EXAMPLES
+                                                       "-", "-", "-", "-"] + ["-"] * N_EXAMPLES
     assert all(ln[5] == ln[6] == "-" for ln in nav if ln[2] == "kinect")
     assert all(ln[6] in ("met", "not met") for ln in nav if ln[2] == "off" and ln[5] != "-")
     assert re.search(r"\d+ of 5 navigator targets met \(issue 17", md)

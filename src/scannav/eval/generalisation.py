@@ -205,6 +205,9 @@ def default_specs(episodes: int = 100) -> tuple[CourseSpec, ...]:
     Test courses at difficulty 0.5 laid out as one hall (``ProcgenConfig.hall_prob``, the paper's layout), no
     target. Then static and dynamic mirrored (y -> -y): built from the same elements as the courses the
     specialists learned, but with every turn the other way, so they tell a learned route from learned seeing.
+    Then the difficulty-0.5 test courses and static repainted from random palettes
+    (:func:`~scannav.world.recolor.recolor_course`): the same geometry in other colours, as a user's course may
+    be painted (the course format's ``color``), so they tell seeing obstacles from knowing their colours.
     Last, one row per hand-written example course (:func:`~scannav.world.course_yaml.example_courses`), written
     in the course format as a user would and in no training recipe, each with ``episodes //``
     :data:`EXAMPLE_EPISODES_DIVISOR` episodes (at least 1)."""
@@ -222,7 +225,9 @@ def default_specs(episodes: int = 100) -> tuple[CourseSpec, ...]:
             CourseSpec("static", course="static", episodes=episodes),
             CourseSpec("dynamic", course="dynamic", episodes=episodes),
             CourseSpec("static, mirrored", course="static", episodes=episodes, mirrored=True),
-            CourseSpec("dynamic, mirrored", course="dynamic", episodes=episodes, mirrored=True)) + examples
+            CourseSpec("dynamic, mirrored", course="dynamic", episodes=episodes, mirrored=True),
+            CourseSpec("procgen d=0.5, repainted", difficulty=0.5, episodes=episodes, repainted=True),
+            CourseSpec("static, repainted", course="static", episodes=episodes, repainted=True)) + examples
 
 
 def training_seed_range() -> range:

@@ -290,7 +290,7 @@ def write_figures(pf: PolicyFlights, fig_dir: Path) -> list[tuple[str, Path]]:
 
     out = []
     for r in pf.rows:
-        if r.noise != "off" or not r.records:
+        if r.noise != "off" or not r.records or r.spec.repainted:  # a repainted row's paths are its base row's
             continue
         if r.spec.procgen:
             k = 0
@@ -333,12 +333,16 @@ def section_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpe
         if s.procgen:
             row = (f"{s.label}: {s.episodes} generated test courses at difficulty {s.difficulty:.1f}, one "
                    f"episode each (generator seeds {s.seed_base}..{s.seed_base + s.episodes - 1})")
+            if s.repainted:
+                row += ", each repainted from a random palette of 1-4 colours (palette seed = its generator seed)"
         else:
             where = (f"the hand-written example course `{Path(s.course).name}`"
                      if Path(s.course).parent == EXAMPLES_DIR else f"the `{s.course}` course")
             if s.mirrored:
                 where = "the mirror image (y -> -y) of " + where
             row = f"{s.label}: {s.episodes} episodes on {where} (seeds 0..{s.episodes - 1})"
+            if s.repainted:
+                row += ", each episode's course repainted from a random palette of 1-4 colours (palette seed = its seed)"
         if s.final_goal_only:
             row += "; goal-conditioned policies only, the goal centre their only waypoint"
         elif s.waypoint_spacing_m is not None:
