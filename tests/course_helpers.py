@@ -74,6 +74,21 @@ def check_generator_option_cli(tmp_path, capsys, flag: str, field: str, bad: str
     assert f"{flag} belongs to a fresh run" in capsys.readouterr().err
 
 
+def check_stream_option_refused(tmp_path, capsys, flag: str, value: str, run_name: str) -> None:
+    """A course-stream option (``flag`` = ``value``) is refused by ``train`` without ``--course procgen`` and, with
+    ``--resume`` of the existing run ``tmp_path / run_name``, as belonging to a fresh run; nothing is written."""
+    from scannav.cli import main
+
+    capsys.readouterr()
+    base = ["--runs-dir", str(tmp_path / "x"), "--total-steps", "10", "--no-progress"]
+    assert main(["train", "--course", "tiny", flag, value, *base]) == 2
+    assert "needs --course procgen" in capsys.readouterr().err
+    assert main(["train", "--course", "procgen", "--name", run_name, "--resume", flag, value,
+                 "--runs-dir", str(tmp_path), "--no-progress"]) == 2
+    assert "belongs to a fresh run" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()  # nothing written
+
+
 def check_probability_field_refused(field: str) -> None:
     """``ProcgenConfig.<field>`` outside [0, 1], NaN, a bool or a string is refused by name, by the generator and
     by the procgen env config (before any run folder exists)."""

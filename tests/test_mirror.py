@@ -3,6 +3,7 @@ mirrored fixed courses and the validation rows."""
 
 import numpy as np
 import pytest
+from course_helpers import check_stream_option_refused
 
 from scannav.env.procgen_stream import MIRRORED, CourseStream, ProcgenEnvConfig, _spec
 from scannav.eval.episodes import oracle_policy
@@ -139,14 +140,7 @@ def test_the_train_cli_trains_on_mirrored_mix_courses(tmp_path, capsys):
     assert cfg["procgen"]["mix_mirror_prob"] == 1.0 and cfg["procgen"]["mix_courses"] == ["tiny"]
     state = runs.load_checkpoint(runs.latest_checkpoint(tmp_path / "m"))["extra"]["env_state"]
     assert state["specs"] == [["fixed", "tiny", MIRRORED]] * 2  # every sub-env flew tiny's mirror image
-    capsys.readouterr()
-    base = ["--runs-dir", str(tmp_path / "x"), "--total-steps", "10", "--no-progress"]
-    assert cli_main(["train", "--course", "tiny", "--mix-mirror-prob", "0.5", *base]) == 2
-    assert "needs --course procgen" in capsys.readouterr().err
-    assert cli_main(["train", "--course", "procgen", "--name", "m", "--resume", "--mix-mirror-prob", "0.5",
-                     "--runs-dir", rd, "--no-progress"]) == 2
-    assert "belongs to a fresh run" in capsys.readouterr().err
-    assert not (tmp_path / "x").exists()  # nothing written
+    check_stream_option_refused(tmp_path, capsys, "--mix-mirror-prob", "0.5", "m")
 
 
 def test_a_course_spec_mirrors_fixed_courses_only():

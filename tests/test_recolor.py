@@ -3,6 +3,7 @@ share without changing streams that do not ask, and validation rows fly them."""
 
 import numpy as np
 import pytest
+from course_helpers import check_stream_option_refused
 
 from scannav.env.procgen_stream import RECOLOR, CourseStream, ProcgenEnvConfig, _spec, recolor_seed
 from scannav.eval.generalisation import CourseSpec, fixed_course, generated_course
@@ -133,16 +134,11 @@ def test_the_train_cli_stores_the_repaint_share_and_refuses_it_where_it_means_no
     assert runs.read_run_config(tmp_path / "r")["procgen"]["recolor_prob"] == 1.0
     state = runs.load_checkpoint(runs.latest_checkpoint(tmp_path / "r"))["extra"]["env_state"]
     assert all(s[:2] == ["fixed", "tiny"] and s[-1].startswith(RECOLOR) for s in state["specs"])
-    capsys.readouterr()
-    base = ["--runs-dir", str(tmp_path / "x"), "--total-steps", "10", "--no-progress"]
-    assert cli_main(["train", "--course", "tiny", "--recolor-prob", "0.5", *base]) == 2
-    assert "needs --course procgen" in capsys.readouterr().err
-    assert cli_main(["train", "--course", "procgen", "--name", "r", "--resume", "--recolor-prob", "0.5",
-                     "--runs-dir", rd, "--no-progress"]) == 2
-    assert "belongs to a fresh run" in capsys.readouterr().err
-    assert cli_main(["train", "--course", "procgen", "--recolor-prob", "2", *base]) == 2
+    check_stream_option_refused(tmp_path, capsys, "--recolor-prob", "0.5", "r")
+    assert cli_main(["train", "--course", "procgen", "--recolor-prob", "2", "--runs-dir", str(tmp_path / "y"),
+                     "--total-steps", "10", "--no-progress"]) == 2
     assert "recolor_prob must be a number in [0, 1]" in capsys.readouterr().err
-    assert not (tmp_path / "x").exists()  # nothing written
+    assert not (tmp_path / "y").exists()  # nothing written
 
 
 # --------------------------------------------------------------------------- evaluation rows
