@@ -166,3 +166,15 @@ def test_validation_adds_repainted_rows_on_request():
     extra = [s for s in specs if s.repainted]
     assert [s.label for s in extra] == ["procgen d=0.5, repainted", "static, repainted"]
     assert [s.label for s in specs if not s.repainted] == labels
+
+
+def test_the_docs_give_the_palette_size_the_code_draws():
+    from pathlib import Path
+
+    from scannav.cli import train as cli_train, validate as cli_validate
+
+    root = Path(__file__).resolve().parents[1]
+    words = f"1-{MAX_PALETTE} colours"
+    assert words in " ".join((root / "README.md").read_text().split())
+    for src in (cli_train, cli_validate):
+        assert words in Path(src.__file__).read_text()  # the --recolor-prob and --repainted help texts
