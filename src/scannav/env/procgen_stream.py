@@ -254,11 +254,9 @@ def recolor_seed(spec: tuple) -> int | None:
 
 def _spec(s) -> tuple:
     """A spec from its checkpoint form (a list)."""
-    s = list(s)
-    tail: tuple = ()
-    if isinstance(s[-1], str) and s[-1].startswith(RECOLOR):
-        tail = (f"{RECOLOR}{int(s[-1][len(RECOLOR):])}",)
-        s = s[:-1]
+    palette = recolor_seed(tuple(s))
+    tail: tuple = () if palette is None else (f"{RECOLOR}{palette}",)
+    s = list(s) if palette is None else list(s)[:-1]
     if s[0] != "gen":
         return ("fixed", str(s[1])) + ((MIRRORED,) if len(s) > 2 and s[2] == MIRRORED else ()) + tail
     return ("gen", int(s[1]), float(s[2])) + ((ANYWHERE,) if len(s) > 3 and s[3] == ANYWHERE else ()) + tail

@@ -308,13 +308,31 @@ def generated_course(spec: CourseSpec, seed: int):
     return recolor_course(course, seed) if spec.repainted else course
 
 
+def _fixed_base(spec: CourseSpec):
+    """The fixed course of row ``spec`` in its own colours: mirrored where ``spec.mirrored``."""
+    from ..world.course_yaml import load_course
+
+    return load_mirrored(spec.course) if spec.mirrored else load_course(spec.course)
+
+
 def fixed_course(spec: CourseSpec, episode: int):
     """The fixed course of row ``spec`` as episode ``episode`` flies it: mirrored where ``spec.mirrored``,
     repainted with palette seed ``spec.episode_seed_base + episode`` where ``spec.repainted``."""
-    from ..world.course_yaml import load_course
-
-    course = load_mirrored(spec.course) if spec.mirrored else load_course(spec.course)
+    course = _fixed_base(spec)
     return recolor_course(course, spec.episode_seed_base + episode) if spec.repainted else course
+
+
+def _episode_courses(spec: CourseSpec):
+    """(course, what to record of it) per episode of a row with a new scene every episode: each generated test
+    course (its seed and name), or the fixed course repainted with each episode's palette."""
+    if spec.procgen:
+        for seed in spec.course_seeds():
+            course = generated_course(spec, seed)
+            yield course, {"course_seed": seed, "course_name": course.name}
+    else:
+        base = _fixed_base(spec)  # loaded once; only its colours change per episode
+        for k in range(spec.episodes):
+            yield recolor_course(base, spec.episode_seed_base + k), {}
 
 
 def _check_waypoints(spec: CourseSpec, env) -> None:
@@ -344,38 +362,23 @@ def fly_spec(policy, spec: CourseSpec, noise_name: str, noise: NoiseConfig, *, m
     cfg = generalisation_env_config(policy, noise, max_steps, spec)
     fn = policy.policy_fn(deterministic=True)
     records, sites, extra = [], [], []
-    if spec.procgen:
-        for k, seed in enumerate(spec.course_seeds()):
-            env = make_eval_env(generated_course(spec, seed), cfg)
+    if spec.procgen or spec.repainted:  # a new scene every episode
+        for k, (course, info) in enumerate(_episode_courses(spec)):
+            env = make_eval_env(course, cfg)
             try:
                 if k == 0:
                     policy.check_compatible(env.observation_space)
                 _check_waypoints(spec, env)
                 rec = fly_episode(env, fn, seed=spec.episode_seed_base + k)
                 sites += end_sites([rec], env)
-                extra.append({"course_seed": seed, "course_name": env.course.name, **_waypoint_ends(env)})
+                extra.append({**info, **_waypoint_ends(env)})
             finally:
                 env.close()
             records.append(rec)
             if progress is not None:
                 progress.update(1)
-    elif spec.repainted:  # a new palette, so a new scene, every episode
-        base = fixed_course(dataclasses.replace(spec, repainted=False), 0)
-        for k in range(spec.episodes):
-            env = make_eval_env(recolor_course(base, spec.episode_seed_base + k), cfg)
-            try:
-                if k == 0:
-                    policy.check_compatible(env.observation_space)
-                    _check_waypoints(spec, env)
-                records.append(fly_episode(env, fn, seed=spec.episode_seed_base + k))
-                extra.append(_waypoint_ends(env))
-                sites += end_sites(records[-1:], env)
-            finally:
-                env.close()
-            if progress is not None:
-                progress.update(1)
     else:
-        env = make_eval_env(load_mirrored(spec.course) if spec.mirrored else spec.course, cfg)
+        env = make_eval_env(_fixed_base(spec), cfg)
         try:
             policy.check_compatible(env.observation_space)
             _check_waypoints(spec, env)

@@ -34,6 +34,7 @@ from typing import Sequence
 from ...eval.generalisation import (KINECT_NOISE, NOISE_PROFILES, UNKNOWN_FINAL_GOAL, UNKNOWN_WAYPOINTS, CourseSpec,
                                     GeneralisationRow, failure_ends)
 from ...world.course_yaml import EXAMPLES_DIR
+from ...world.recolor import MAX_PALETTE
 
 POLICIES = ("general", "navigator", "static", "dynamic")
 """Policies of the section, in table order: the generalist, the goal-conditioned navigator, then the
@@ -334,7 +335,8 @@ def section_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpe
             row = (f"{s.label}: {s.episodes} generated test courses at difficulty {s.difficulty:.1f}, one "
                    f"episode each (generator seeds {s.seed_base}..{s.seed_base + s.episodes - 1})")
             if s.repainted:
-                row += ", each repainted from a random palette of 1-4 colours (palette seed = its generator seed)"
+                row += (f", each repainted from a random palette of 1-{MAX_PALETTE} colours (palette seed = its generator "
+                        "seed)")
         else:
             where = (f"the hand-written example course `{Path(s.course).name}`"
                      if Path(s.course).parent == EXAMPLES_DIR else f"the `{s.course}` course")
@@ -342,7 +344,8 @@ def section_markdown(flights: Sequence[PolicyFlights], specs: Sequence[CourseSpe
                 where = "the mirror image (y -> -y) of " + where
             row = f"{s.label}: {s.episodes} episodes on {where} (seeds 0..{s.episodes - 1})"
             if s.repainted:
-                row += ", each episode's course repainted from a random palette of 1-4 colours (palette seed = its seed)"
+                row += (f", each episode's course repainted from a random palette of 1-{MAX_PALETTE} colours "
+                        "(palette seed = its seed)")
         if s.final_goal_only:
             row += "; goal-conditioned policies only, the goal centre their only waypoint"
         elif s.waypoint_spacing_m is not None:
