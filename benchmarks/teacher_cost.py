@@ -1,10 +1,11 @@
 """Cost of the privileged teacher's labels (``scannav.agent.teacher``), per call and per safety query.
 
 Flies a 16-env ``ProcgenVectorEnv`` (difficulty 0.7, generator stream 3) with the route follower's actions
-plus Gaussian noise (std 0.5) and times, at every step, three unsafe-only ``RouteTeacher``: route labels,
-nearest-safe labels, and nearest-safe labels with the stall test (``stall_gain_m`` 0.3 m); then the
+plus Gaussian noise (std 0.5) and times, at every step, four unsafe-only ``RouteTeacher``: route labels,
+nearest-safe labels, nearest-safe labels with the stall test (``stall_gain_m`` 0.3 m) and nearest-safe labels
+judged over the movers' worst case (``mover_worst_case``, ``--imitate-movers either``); then the
 127-candidate safety query of ``held_actions_clearance_m`` with and without the reach cutoff (``cutoff_m``) at
-poses along generated courses. Prints the shares of unsafe and stalled states, the mean |label - flown action|
+poses along generated courses. Prints the shares of unsafe (both ways of judging movers) and stalled states, the mean |label - flown action|
 per dimension of each label kind and the times in milliseconds.
 ``--quick``: 40 steps and 40 poses instead of 150 and 200. The last line printed is one JSON object.
 
@@ -44,7 +45,8 @@ def label_costs(steps: int) -> dict:
                                                                          label="nearest_safe")
     stall = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe", stall_gain_m=STALL_GAIN_M)
     rng, t_route, t_near, unsafe, d_route, d_near = np.random.default_rng(0), 0.0, 0.0, 0.0, [], []
-    t_stall = 0.0
+    worst = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe", mover_worst_case=True)
+    t_stall, t_worst = 0.0, 0.0
     for _ in range(steps):
         base, _ = route(np.zeros((16, 3), np.float32))
         a = np.clip(base + rng.normal(0.0, 0.5, (16, 3)), -1, 1).astype(np.float32)
@@ -55,6 +57,9 @@ def label_costs(steps: int) -> dict:
         t2 = time.perf_counter()
         stall(a)
         t3 = time.perf_counter()
+        worst(a)
+        t4 = time.perf_counter()
+        t_worst += t4 - t3
         t_route, t_near, unsafe = t_route + t1 - t0, t_near + t2 - t1, unsafe + float(w.sum())
         t_stall += t3 - t2
         m = w > 0
@@ -66,7 +71,9 @@ def label_costs(steps: int) -> dict:
             "unsafe_share": unsafe / (16 * steps), "route_label_gap": float(np.mean(d_route)),
             "nearest_safe_label_gap": float(np.mean(d_near)),
             "stall_label_ms_per_call": 1000 * t_stall / steps, "stall_gain_m": STALL_GAIN_M,
-            "stall_share": stall.counts["stalled"] / max(stall.counts["labels"], 1)}
+            "stall_share": stall.counts["stalled"] / max(stall.counts["labels"], 1),
+            "worst_case_label_ms_per_call": 1000 * t_worst / steps,
+            "worst_case_unsafe_share": worst.counts["unsafe"] / max(worst.counts["labels"], 1)}
 
 
 def query_costs(poses: int) -> dict:
@@ -100,6 +107,8 @@ def main() -> None:
           f"|label - action| route {out['route_label_gap']:.3f}, nearest-safe {out['nearest_safe_label_gap']:.3f}")
     print(f"nearest-safe with the stall test ({out['stall_gain_m']} m): {out['stall_label_ms_per_call']:.1f} ms "
           f"per call; stalled share {out['stall_share']:.2f}")
+    print(f"nearest-safe over the movers' worst case: {out['worst_case_label_ms_per_call']:.1f} ms per call; "
+          f"unsafe share {out['worst_case_unsafe_share']:.2f}")
     print(f"{out['candidates']}-candidate safety query: {out['query_full_ms']:.2f} ms full, "
           f"{out['query_cutoff_ms']:.2f} ms with the reach cutoff ({out['cpu']})")
     print(json.dumps(out))

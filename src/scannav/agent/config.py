@@ -147,6 +147,10 @@ class PPOConfig:
     for 3 actions, gains less than this route arc length (m) while the nearest-safe label gains at least twice
     that (a hover or a turn back where the way on is open; ``RouteTeacher(stall_gain_m=)``); 0 (default): unsafe
     actions only."""
+    imitation_mover_worst_case: bool = False
+    """With ``imitation_only_unsafe``: judge the policy's action, and the nearest-safe label, safe only if it stays
+    clear whichever way the moving walls and nets go (``RouteTeacher(mover_worst_case=True)``; one frame does not
+    show a mover's direction); False (default): the movers' true directions."""
     imitation_replay_size: int = 0
     """Labelled states (label weight > 0) of past rollouts kept for the imitation term, oldest dropped first
     (:class:`scannav.agent.imitation_replay.LabelledReplay`); each minibatch then also adds
@@ -196,6 +200,9 @@ class PPOConfig:
                                                      and self.imitation_label != "nearest_safe"):
             raise ValueError(f"PPOConfig.imitation_stall_gain_m must be >= 0, and > 0 needs imitation_label "
                              f"'nearest_safe'; got {self.imitation_stall_gain_m} with {self.imitation_label!r}")
+        if self.imitation_mover_worst_case and not self.imitation_only_unsafe:
+            raise ValueError("PPOConfig.imitation_mover_worst_case judges the policy's actions: it needs "
+                             "imitation_only_unsafe=True")
         if self.imitation_replay_batch < 1:
             raise ValueError(f"PPOConfig.imitation_replay_batch must be >= 1, got {self.imitation_replay_batch}")
         if self.imitation_replay_size > 0 and not self.imitation_coef > 0:

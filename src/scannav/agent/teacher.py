@@ -41,6 +41,14 @@ while the nearest-safe action gains at least :data:`STALL_FACTOR` times that; in
 safe action gains, so no label asks the policy to go, and waiting stays PPO's to learn. Measured, it made both
 policies worse (reports/notes.md, "Stall labels": a goal-blind policy cannot see where the route turns, and the
 navigator was told to go where waiting was safer), so it is off by default and in no recipe.
+
+**Movers' worst case** (``mover_worst_case``, ``scannav train --imitate-movers either``). The teacher knows which
+way each moving wall and net travels; the policy sees one frame, which shows where a mover is but not where it
+goes. Labels that depend on that direction ask for opposite actions at the same observation (a wall 1 m off the
+route moving away: go; moving in: wait), and a single-frame policy can only average them: on the dynamic course
+the navigator flies at full speed into walls as they slide over its crossing (reports/notes.md). In this mode
+an action is safe only if it stays clear whichever way the movers go, so the label is a function of what one
+frame shows: wait in front of a mover until its gap is wide enough to be crossed against the worst case.
 """
 
 from __future__ import annotations
@@ -55,9 +63,14 @@ from ..world.distance import primitive_sdf
 from ..world.motion import advance_movers, mover_offsets_m
 
 
+MOVER_WORST_CASE = ("the movers' true directions of travel and every mover's direction reversed at once: the "
+                    "worst case of one mover within a hold's reach, not of every combination of several")
+"""What ``mover_worst_case`` checks (quoted by the docstrings and the CLI help)."""
+
+
 def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
-                             actions: np.ndarray, horizon_steps: int, cutoff_m: float | None = None
-                             ) -> tuple[np.ndarray, np.ndarray]:
+                             actions: np.ndarray, horizon_steps: int, cutoff_m: float | None = None,
+                             mover_worst_case: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(clearance (K,) m, end position (K, 3) world m) of each of K ``actions`` (K, 3), each clipped to [-1, 1]
     and held for ``horizon_steps`` actions from the pose.
 
@@ -70,6 +83,9 @@ def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarr
     primitive is 1-Lipschitz and no sample lies farther than ``horizon_steps`` full steps from the pose, so a
     static primitive farther than that reach plus ``cutoff_m`` from the pose cannot bring a sample below the
     cutoff and is left out of the queries (on generated courses nets alone are hundreds of strand boxes).
+
+    ``mover_worst_case``: the least clearance over :data:`MOVER_WORST_CASE`. One frame shows where a wall or
+    net is, not which way it goes, so a verdict that holds either way is one a single-frame policy can learn.
     """
     f, course = follower.flight, follower.course
     a = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, 3), -1.0, 1.0)
@@ -96,13 +112,15 @@ def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarr
     if follower.table.m == 0:  # one scene for every step: one distance query for all the points
         d = primitive_sdf(course.geometry, np.concatenate(pts).reshape(-1, 3), prims=prims).min(axis=1)
         return d.reshape(horizon_steps, k_n, 2).min(axis=(0, 2)), p
-    s_m, dirs = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
+    s0_m, dirs0 = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
     count = int(w.action_count[follower.i])
     best = np.full(k_n, np.inf)
-    for k, step_pts in enumerate(pts):  # the movers' state after action count + k, as the follower predicts it
-        s_m, dirs = advance_movers(follower.table, s_m, dirs, count + k, w.cfg.mover_every_n_actions)
-        d = primitive_sdf(course.geometry, step_pts.reshape(-1, 3), mover_offsets_m(follower.table, s_m), prims)
-        best = np.minimum(best, d.min(axis=1).reshape(k_n, 2).min(axis=1))
+    for sign in ((1.0, -1.0) if mover_worst_case else (1.0,)):
+        s_m, dirs = s0_m.copy(), sign * dirs0
+        for k, step_pts in enumerate(pts):  # the movers' state after action count + k, as the follower predicts it
+            s_m, dirs = advance_movers(follower.table, s_m, dirs, count + k, w.cfg.mover_every_n_actions)
+            d = primitive_sdf(course.geometry, step_pts.reshape(-1, 3), mover_offsets_m(follower.table, s_m), prims)
+            best = np.minimum(best, d.min(axis=1).reshape(k_n, 2).min(axis=1))
     return best, p
 
 
@@ -124,7 +142,8 @@ def candidate_actions(levels: int = 5) -> np.ndarray:
 
 def nearest_safe_action(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
                         student_action: np.ndarray, candidates: np.ndarray, horizon_steps: int, margin_m: float,
-                        progress_share: float = 0.5, route_action: np.ndarray | None = None) -> np.ndarray:
+                        progress_share: float = 0.5, route_action: np.ndarray | None = None,
+                        mover_worst_case: bool = False) -> np.ndarray:
     """The candidate action nearest (Euclidean, clipped actions) to the student's that is safe and makes progress.
 
     Safe: held for ``horizon_steps`` actions it stays ``margin_m`` clear of every surface
@@ -134,9 +153,10 @@ def nearest_safe_action(follower: MoverAwareFollower, pos_world_m: np.ndarray, y
     keeps the student's own choice and only corrects it out of the collision. The candidates are ``candidates``
     (K, 3) plus the student's own action and the route follower's; with no safe candidate, the one with the
     most clearance. ``route_action``: the route follower's action at the pose, if already known.
+    ``mover_worst_case``: safe whichever way the movers go (:func:`held_actions_clearance_m`).
     """
     return nearest_safe_choice(follower, pos_world_m, yaw_rad, student_action, candidates, horizon_steps,
-                               margin_m, progress_share, route_action)[0]
+                               margin_m, progress_share, route_action, mover_worst_case)[0]
 
 
 def route_gain_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, end_world_m: np.ndarray) -> np.ndarray:
@@ -149,8 +169,8 @@ def route_gain_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, end_worl
 
 def nearest_safe_choice(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
                         student_action: np.ndarray, candidates: np.ndarray, horizon_steps: int, margin_m: float,
-                        progress_share: float = 0.5,
-                        route_action: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
+                        progress_share: float = 0.5, route_action: np.ndarray | None = None,
+                        mover_worst_case: bool = False) -> tuple[np.ndarray, float, bool]:
     """:func:`nearest_safe_action` with what it found: (the action (3,) float32, that action's held route gain
     in m, whether any candidate was safe)."""
     student = np.clip(np.asarray(student_action, dtype=np.float64), -1.0, 1.0)
@@ -158,7 +178,8 @@ def nearest_safe_choice(follower: MoverAwareFollower, pos_world_m: np.ndarray, y
         route_action = follower.act_pose(np.asarray(pos_world_m, dtype=np.float64), yaw_rad)
     route_action = np.clip(np.asarray(route_action, dtype=np.float64), -1.0, 1.0)
     cand = np.concatenate([candidates, student[None], route_action[None]])
-    clear, end = held_actions_clearance_m(follower, pos_world_m, yaw_rad, cand, horizon_steps, cutoff_m=margin_m)
+    clear, end = held_actions_clearance_m(follower, pos_world_m, yaw_rad, cand, horizon_steps, cutoff_m=margin_m,
+                                          mover_worst_case=mover_worst_case)
     safe = clear >= margin_m
     gain = route_gain_m(follower, pos_world_m, end)
     if not safe.any():
@@ -188,12 +209,15 @@ class RouteTeacher:
     """
 
     def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 3,
-                 margin_m: float | None = None, label: str = "route", stall_gain_m: float = 0.0) -> None:
+                 margin_m: float | None = None, label: str = "route", stall_gain_m: float = 0.0,
+                 mover_worst_case: bool = False) -> None:
         """``margin_m`` None: the env's own onboard collision distance (``EnvConfig.detector.threshold_m``).
         ``label``: one of :data:`scannav.agent.config.IMITATION_LABELS`; ``"nearest_safe"`` needs
         ``only_when_unsafe``. ``stall_gain_m`` > 0 (needs ``"nearest_safe"``): also label where the policy's
         action is safe but, held for ``horizon_steps`` actions, gains less than ``stall_gain_m`` of route arc
-        length while the nearest-safe label gains at least twice that (:data:`STALL_FACTOR`)."""
+        length while the nearest-safe label gains at least twice that (:data:`STALL_FACTOR`).
+        ``mover_worst_case`` (needs ``only_when_unsafe``): both the unsafe test and the nearest-safe label's
+        safety hold over :data:`MOVER_WORST_CASE`."""
         if label not in IMITATION_LABELS:
             raise ValueError(f"RouteTeacher: label must be one of {IMITATION_LABELS}, got {label!r}")
         if label == "nearest_safe" and not only_when_unsafe:
@@ -202,6 +226,9 @@ class RouteTeacher:
         if not stall_gain_m >= 0 or (stall_gain_m > 0 and label != "nearest_safe"):
             raise ValueError(f"RouteTeacher: stall_gain_m must be >= 0 and needs label='nearest_safe' when > 0, "
                              f"got {stall_gain_m} with label={label!r}")
+        if mover_worst_case and not only_when_unsafe:
+            raise ValueError("RouteTeacher(mover_worst_case=True) judges the policy's actions: it needs "
+                             "only_when_unsafe=True")
         task = getattr(envs, "task", None)
         if task is None or not hasattr(task, "world"):
             raise ValueError(f"RouteTeacher needs a native scannav vector env (ScanNavVectorEnv or "
@@ -216,6 +243,7 @@ class RouteTeacher:
         self.flight = envs.cfg.world.flight
         self.label = label
         self.stall_gain_m = float(stall_gain_m)
+        self.mover_worst_case = bool(mover_worst_case)
         self._candidates = candidate_actions() if label == "nearest_safe" else None
         self.counts = {"labels": 0, "unsafe": 0, "stalled": 0}
         """Labels judged, and those given weight 1 because the policy's action was unsafe or stalled, since
@@ -253,7 +281,7 @@ class RouteTeacher:
             out[i] = f.act_pose(p, float(yaw[i]))
             if self.only_when_unsafe:
                 clear, end = held_actions_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps,
-                                                      cutoff_m=self.margin_m)
+                                                      cutoff_m=self.margin_m, mover_worst_case=self.mover_worst_case)
                 unsafe = bool(clear[0] < self.margin_m)
                 weight[i] = float(unsafe)
                 self.counts["unsafe"] += int(unsafe)
@@ -264,7 +292,8 @@ class RouteTeacher:
                 if unsafe or stalled:
                     label, gain, any_safe = nearest_safe_choice(f, p, float(yaw[i]), student_actions[i],
                                                                 self._candidates, self.horizon_steps, self.margin_m,
-                                                                route_action=out[i])
+                                                                route_action=out[i],
+                                                                mover_worst_case=self.mover_worst_case)
                     out[i] = label
                     if stalled and any_safe and gain >= STALL_FACTOR * self.stall_gain_m:
                         weight[i] = 1.0

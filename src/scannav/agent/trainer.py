@@ -118,7 +118,8 @@ class Trainer:
 
             teacher = RouteTeacher(envs, only_when_unsafe=config.ppo.imitation_only_unsafe,
                                    label=config.ppo.imitation_label,
-                                   stall_gain_m=config.ppo.imitation_stall_gain_m)  # clear error: bad env
+                                   stall_gain_m=config.ppo.imitation_stall_gain_m,
+                                   mover_worst_case=config.ppo.imitation_mover_worst_case)  # clear error: bad env
         mover_labeler = None
         if config.ppo.mover_aux_coef > 0:
             from .mover_labels import MoverLabeler

@@ -96,6 +96,10 @@ def register(sub) -> None:
                    help="with --imitate-label nearest-safe: also label where the policy's action is safe but, held "
                         "for 3 actions, gains less than M metres along the route while the nearest-safe action "
                         "gains at least 2M (cures hovering where the way on is open; default 0: off)")
+    t.add_argument("--imitate-movers", choices=("known", "either"), default=None,
+                   help="with --imitate-when unsafe or --imitate-label nearest-safe: known (default): the teacher "
+                        "judges safety with the movers' true directions; either: an action is safe only if it "
+                        "stays clear whichever way the moving walls and nets go (one frame does not show it)")
     t.add_argument("--imitate-replay", type=int, default=0, metavar="N",
                    help="keep the labelled states of past rollouts, up to N (oldest dropped first), and have each "
                         "minibatch also regress the policy on a sample of them (DAgger's aggregated data set; "
@@ -215,6 +219,7 @@ def build_train_config(args):
                         args.imitate_when is None and args.imitate_label == "nearest-safe"),
                     imitation_label=(args.imitate_label or "route").replace("-", "_"),
                     imitation_stall_gain_m=args.imitate_stall,
+                    imitation_mover_worst_case=args.imitate_movers == "either",
                     imitation_replay_size=args.imitate_replay,
                     **({} if args.imitate_replay_batch is None else {"imitation_replay_batch": args.imitate_replay_batch}),
                     **({} if args.imitate_replay_coef is None else {"imitation_replay_coef": args.imitate_replay_coef}),
@@ -393,9 +398,11 @@ def cmd_train(args) -> int:
         if args.anneal_lr:
             raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
         if (args.imitate or args.imitate_decay_steps or args.imitate_when or args.imitate_label or args.imitate_stall
-                or args.imitate_replay or args.imitate_replay_batch is not None or args.imitate_replay_coef is not None):
-            raise ValueError("--imitate, --imitate-when, --imitate-label, --imitate-stall, --imitate-replay(-batch, "
-                             "-coef) and --imitate-decay-steps belong to a fresh run; --resume keeps the run's own")
+                or args.imitate_movers or args.imitate_replay or args.imitate_replay_batch is not None
+                or args.imitate_replay_coef is not None):
+            raise ValueError("--imitate, --imitate-when, --imitate-label, --imitate-stall, --imitate-movers, "
+                             "--imitate-replay(-batch, -coef) and --imitate-decay-steps belong to a fresh run; "
+                             "--resume keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
@@ -403,8 +410,14 @@ def cmd_train(args) -> int:
         if args.imitate and args.backend == "ray":
             raise ValueError("--imitate needs --backend local: the teacher reads the vector env's poses in the "
                              "learner's process, and Ray's rollout workers do not label their rollouts")
-        if (args.imitate_decay_steps or args.imitate_when or args.imitate_label) and not args.imitate:
-            raise ValueError("--imitate-decay-steps, --imitate-when and --imitate-label need --imitate C with C > 0")
+        if (args.imitate_decay_steps or args.imitate_when or args.imitate_label or args.imitate_movers) \
+                and not args.imitate:
+            raise ValueError("--imitate-decay-steps, --imitate-when, --imitate-label and --imitate-movers need "
+                             "--imitate C with C > 0")
+        if args.imitate_movers == "either" and not (args.imitate_when == "unsafe"
+                                                    or args.imitate_label == "nearest-safe"):
+            raise ValueError("--imitate-movers either judges the policy's actions: it needs --imitate-when unsafe "
+                             "or --imitate-label nearest-safe")
         if args.imitate_replay < 0:
             raise ValueError(f"--imitate-replay must be >= 0 states, got {args.imitate_replay}")
         if (args.imitate_replay or args.imitate_replay_batch is not None or args.imitate_replay_coef is not None) \
