@@ -65,7 +65,7 @@ from ..world.motion import advance_movers, mover_offsets_m
 
 MOVER_WORST_CASE = ("the movers' true directions of travel and every mover's direction reversed at once: the "
                     "worst case of one mover within a hold's reach, not of every combination of several")
-"""What ``mover_worst_case`` checks (quoted by the docstrings and the CLI help)."""
+"""What ``mover_worst_case`` checks (the docstrings and README refer to it)."""
 
 
 def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
