@@ -195,10 +195,15 @@ def test_navigator_flies_the_course_waypoints_the_sim_publishes(sim, recorder, r
         assert {d["goal/waypoint_index"] for d in flying} == {"0", "1"}  # both waypoints flown to, in order
         assert [d["goal/waypoint_index"] for d in flying] == sorted(d["goal/waypoint_index"] for d in flying)
         assert all(d["goal/source"] == "path" and d["goal/waypoints"] == str(len(want)) for d in flying)
-        time.sleep(0.5)
+        # The pose 0.5 s of sim time after "goal reached" (holding), by the messages' own stamps: under CPU load
+        # the recorder's callbacks can lag the node's, so its last message may predate the diagnostics (seen once
+        # with other jobs on both cores).
+        after = got[1].header.stamp.to_sec() + 0.5
+        held = odom.wait_for(lambda t, m: m.header.stamp.to_sec() >= after, 10.0)
+        assert held, "no odometry after the goal was reached"
     finally:
         node.shutdown()
-    end = xyz(odom.snapshot()[-1][1].pose.pose.position)
+    end = xyz(held[1].pose.pose.position)
     lo, hi = np.array(course.goal.region.lo_m), np.array(course.goal.region.hi_m)
     assert np.all(end >= lo - 0.5) and np.all(end <= hi + 0.5), end  # reached = within 1 m of the centre
     assert np.linalg.norm(end - want[-1]) < 1.3, end
