@@ -112,23 +112,32 @@ def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarr
     if follower.table.m == 0:  # one scene for every step: one distance query for all the points
         d = primitive_sdf(course.geometry, np.concatenate(pts).reshape(-1, 3), prims=prims).min(axis=1)
         return d.reshape(horizon_steps, k_n, 2).min(axis=(0, 2)), p
+    geometry = course.geometry
+    cols = np.arange(len(geometry.mover)) if prims is None else prims
+    moving = geometry.mover[cols] >= 0
+    best = np.full(k_n, np.inf)
+    if not moving.all():  # the static primitives do not move: one query for every step's points
+        d = primitive_sdf(geometry, np.concatenate(pts).reshape(-1, 3), prims=cols[~moving]).min(axis=1)
+        best = d.reshape(horizon_steps, k_n, 2).min(axis=(0, 2))
+    if not moving.any():
+        return best, p
     s0_m, dirs0 = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
     count = int(w.action_count[follower.i])
-    best = np.full(k_n, np.inf)
-    for sign in ((1.0, -1.0) if mover_worst_case else (1.0,)):
+    for sign in ((1.0, -1.0) if mover_worst_case else (1.0,)):  # only the movers' primitives per step and sign
         s_m, dirs = s0_m.copy(), sign * dirs0
         for k, step_pts in enumerate(pts):  # the movers' state after action count + k, as the follower predicts it
             s_m, dirs = advance_movers(follower.table, s_m, dirs, count + k, w.cfg.mover_every_n_actions)
-            d = primitive_sdf(course.geometry, step_pts.reshape(-1, 3), mover_offsets_m(follower.table, s_m), prims)
+            d = primitive_sdf(geometry, step_pts.reshape(-1, 3), mover_offsets_m(follower.table, s_m), cols[moving])
             best = np.minimum(best, d.min(axis=1).reshape(k_n, 2).min(axis=1))
     return best, p
 
 
 def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarray, yaw_rad: float,
-                            action: np.ndarray, horizon_steps: int) -> float:
+                            action: np.ndarray, horizon_steps: int, mover_worst_case: bool = False) -> float:
     """Least distance (m) from the drone centre to any surface if ``action`` is held for ``horizon_steps``
     actions from the pose (:func:`held_actions_clearance_m` for one action)."""
-    return float(held_actions_clearance_m(follower, pos_world_m, yaw_rad, action, horizon_steps)[0][0])
+    return float(held_actions_clearance_m(follower, pos_world_m, yaw_rad, action, horizon_steps,
+                                          mover_worst_case=mover_worst_case)[0][0])
 
 
 def candidate_actions(levels: int = 5) -> np.ndarray:
