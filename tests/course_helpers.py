@@ -9,6 +9,23 @@ from scannav.eval.scripted import MoverAwareFollower
 from scannav.world.world import WorldBatch
 
 
+def teacher_pilot(mover_worst_case: bool = False):
+    """``act(pilot, pos_world_m, yaw_rad)`` for :func:`fly_privileged`: the route follower's pursuit, corrected by
+    the nearest-safe label (5^3 grid, 3-action hold, 0.45 m) where holding it is unsafe; the teacher's labels
+    flown as a pilot. ``mover_worst_case``: both judged whichever way the movers go."""
+    from scannav.agent.teacher import candidate_actions, held_action_clearance_m, nearest_safe_action
+
+    cand = candidate_actions()
+
+    def act(pilot, pos, yaw):
+        a = pilot.follower.act_pose(pos, yaw)
+        if held_action_clearance_m(pilot, pos, yaw, a, 3, mover_worst_case) < 0.45:
+            a = nearest_safe_action(pilot, pos, yaw, a, cand, 3, 0.45, mover_worst_case=mover_worst_case)
+        return a
+
+    return act
+
+
 def fly_privileged(course, max_steps: int, act=None, rng: np.random.Generator | None = None
                    ) -> tuple[str, np.ndarray]:
     """Ground-truth flight from the start centre: ("ok" | "crash" | "timeout", the last position, world m).

@@ -383,30 +383,20 @@ def test_nearest_safe_teacher_on_generated_courses():
     assert np.mean(d_ns) < 0.85 * np.mean(d_route), (np.mean(d_ns), np.mean(d_route))
 
 
-def _teacher_action(pilot, pos, yaw):
-    """The route follower's pursuit, corrected by the nearest-safe label where holding it is unsafe (the
-    teacher's labels flown as a pilot)."""
-    from scannav.agent.teacher import candidate_actions, held_action_clearance_m, nearest_safe_action
-
-    a = pilot.follower.act_pose(pos, yaw)
-    if held_action_clearance_m(pilot, pos, yaw, a, 3) < 0.45:
-        a = nearest_safe_action(pilot, pos, yaw, a, candidate_actions(), 3, 0.45)
-    return a
-
-
 def test_nearest_safe_teacher_flies_the_dynamic_course_whatever_the_movers_phase():
     """The labels on the dynamic course are worth learning: flown as a pilot, the teacher reaches the goal from
     the start with the movers' phases drawn (measured 60 of 60), where on the static course's route, which
     crosses moving wall 1 where it is open 3 actions in 18, it waited there for good (8 of 20 reached the goal;
     here 2 of 8)."""
-    from course_helpers import fly_privileged
+    from course_helpers import fly_privileged, teacher_pilot
 
     from scannav.world.course_yaml import load_course
 
     dyn = load_course("dynamic")
     old = dataclasses.replace(dyn, route_m=load_course("static").route_m)
-    new_runs = [fly_privileged(dyn, 400, _teacher_action, np.random.default_rng(k))[0] for k in range(12)]
-    old_runs = [fly_privileged(old, 400, _teacher_action, np.random.default_rng(k))[0] for k in range(8)]
+    pilot = teacher_pilot()
+    new_runs = [fly_privileged(dyn, 400, pilot, np.random.default_rng(k))[0] for k in range(12)]
+    old_runs = [fly_privileged(old, 400, pilot, np.random.default_rng(k))[0] for k in range(8)]
     assert new_runs.count("ok") >= 11, new_runs
     assert old_runs.count("ok") <= 6 and "timeout" in old_runs, old_runs
 

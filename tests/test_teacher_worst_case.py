@@ -12,8 +12,7 @@ import pytest
 
 from scannav import runs
 from scannav.agent.config import PPOConfig
-from scannav.agent.teacher import (RouteTeacher, candidate_actions, held_actions_clearance_m,
-                                   nearest_safe_action)
+from scannav.agent.teacher import RouteTeacher, candidate_actions, held_actions_clearance_m
 from scannav.cli import main
 from scannav.config import WorldConfig
 from scannav.env.config import EnvConfig
@@ -140,16 +139,9 @@ def test_worst_case_pilot_flies_the_dynamic_course():
     either way), the labels reach the goal from the start with the movers' phases drawn (measured 12 of 12; the
     true-direction teacher: tests/test_imitation.py): waiting for a gap that is safe either way costs time, not
     the goal."""
-    from course_helpers import fly_privileged
+    from course_helpers import fly_privileged, teacher_pilot
 
-    cand = candidate_actions()
-
-    def act(pilot, pos, yaw):
-        a = pilot.follower.act_pose(pos, yaw)
-        if held_actions_clearance_m(pilot, pos, yaw, a, 3, mover_worst_case=True)[0][0] < 0.45:
-            a = nearest_safe_action(pilot, pos, yaw, a, cand, 3, 0.45, mover_worst_case=True)
-        return a
-
+    act = teacher_pilot(mover_worst_case=True)
     runs_ = [fly_privileged(load_course("dynamic"), 400, act, np.random.default_rng(k))[0] for k in range(8)]
     assert runs_.count("ok") >= 7, runs_
 
