@@ -82,13 +82,14 @@ about 0.3 % (70-72 % at d=0.5 on 100 validation courses; the general shipped bef
 24/40); on static (seeds 0-19) 19/20 as ONNX and as .pt with both kernel sets (88-90 % on 50 validation
 episodes): the bar of 10/20 fails at 75 % with a probability of about 0.4 %; dynamic 0/20 with all (no row:
 issue 14 asks for 8 of 10).
-Navigator (navigator-rc3 checkpoint 9, shipped 2026-12-25, sixteenth session, trained on repainted courses too; its
-env config flies the route every 2.5 m) on test courses 10 / 10 / 9 / 6 (35/40) as ONNX with both kernel sets and as
-.pt: the bar of 22/40 fails for a policy at 75 % with a binomial probability of about 0.2 % (91-92 % at d=0.5 on 100
-validation courses; the navigator shipped before, navigator-sp1's 48, also flew 35/40). On static (seeds 0-19)
-20/20 with both kernel sets and as .pt (100 % on 50 validation episodes): the bar of 16/20 fails at 95 % with a
-probability of about 0.3 %. On dynamic 9/20 as ONNX with both kernel sets, 10/20 as .pt (34-36 % on 50 validation
-episodes): the bar of 1/20 fails at 20 % with a probability of about 1 %."""
+Navigator (navigator-fs5 checkpoint 51, shipped 2026-12-25, eighteenth session: two stacked frames, trained on
+repainted courses too; its env config flies the route every 2.5 m) on test courses 10 / 8 / 9 / 7 (34/40) as ONNX
+with both kernel sets, 10 / 9 / 8 / 7 (34/40) as .pt and 10 / 8 / 8 / 7 (33/40) as .pt with the other kernels:
+the bar of 22/40 fails for a policy at 75 % with a binomial probability of about 0.2 % (90-92 % at d=0.5 on 100
+and 200 validation courses; the navigator shipped before, navigator-rc3's 9, flew 35/40). On static (seeds 0-19)
+20/20 with both kernel sets and as .pt (100 % on 50 and 100 validation episodes): the bar of 16/20 fails at 95 %
+with a probability of about 0.3 %. On dynamic 9/20 as ONNX with both kernel sets, 6/20 and 5/20 as .pt (35-38 %
+on 50 and 100 validation episodes): the bar of 1/20 fails at 20 % with a probability of about 1 %."""
 
 
 def _fly_row(pol, name, course, episodes):
