@@ -73,6 +73,33 @@ def test_bad_validation_arguments_are_named(kwargs, match):
         V.validation_specs(False, **kwargs)
 
 
+def test_another_draw_moves_every_row_to_its_seeds():
+    """An independent draw (``seed_base``, ``episode_seed_base``): course k is generator seed base + k, episode k
+    reset seed base + k, on every row; the defaults stay those every earlier candidate was chosen on."""
+    kw = dict(episodes=3, fixed_episodes=2, repainted=("static",), repainted_difficulties=(1.0,))
+    default = V.validation_specs(True, **kw)
+    moved = V.validation_specs(True, **kw, seed_base=2_500_000, episode_seed_base=30_000)
+    assert [s.label for s in moved] == [s.label for s in default]
+    for d, m in zip(default, moved):
+        assert d.episode_seed_base == 10_000 and m.episode_seed_base == 30_000
+        if m.procgen:
+            assert d.course_seeds() == [2_000_000, 2_000_001, 2_000_002]
+            assert m.course_seeds() == [2_500_000, 2_500_001, 2_500_002]
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(seed_base=1_000_000), r"seed_base must be an integer in \[2000000, "),  # the report's test courses
+    (dict(seed_base=0), "below 2000000 lie training and the report"),
+    (dict(seed_base=True), "seed_base must be"), (dict(seed_base=2.5e6), "seed_base must be"),
+    (dict(seed_base=V.MAX_SEED), "seed_base must be"),
+    (dict(episode_seed_base=0), "below 10000 lie Table 1"), (dict(episode_seed_base=None), "episode_seed_base"),
+    (dict(episode_seed_base=V.MAX_SEED - 19), "episode_seed_base must be"),  # 20 fixed episodes overflow
+])
+def test_a_draw_below_the_defaults_or_past_int32_is_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        V.validation_specs(False, **kwargs)
+
+
 def test_course_spec_checks_its_episode_seed_base():
     with pytest.raises(ValueError, match="episode_seed_base must be an integer >= 0"):
         G.CourseSpec("s", course="static", episode_seed_base=-1)
@@ -212,6 +239,33 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
                      "--fixed-episodes", "0", "--no-progress"]) == 2
     assert "episodes must be" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_cli_flies_another_draw_and_records_its_seeds(tmp_path, capsys):
+    """Flown here by hand: generated course 2,500,000 with reset seed 30,000, and static with reset seed 30,000."""
+    from scannav.agent.inference import load_policy
+
+    out = tmp_path / "val.json"
+    assert cli_main(["validate", str(GENERAL_ONNX), "--episodes", "1", "--fixed-episodes", "1", "--difficulties",
+                     "0.5", "--courses", "static", "--mirrored", "", "--hall-difficulties", "", "--max-steps", "80",
+                     "--seed-base", "2500000", "--episode-seed-base", "30000", "--out", str(out),
+                     "--no-progress"]) == 0
+    doc = json.loads(out.read_text())
+    assert (doc["generator_seed_base"], doc["episode_seed_base"]) == (2_500_000, 30_000)
+    pol = load_policy(GENERAL_ONNX)
+    fn = pol.policy_fn(deterministic=True)
+    cfg = G.generalisation_env_config(pol, G.NOISE_OFF, max_steps=80)
+    lengths = []
+    for course in (generate_course(2_500_000, 0.5), "static"):
+        env = make_eval_env(course, cfg)
+        lengths.append(fly_episode(env, fn, seed=30_000).length)
+        env.close()
+    assert doc["candidates"][0]["steps"] == {"procgen d=0.5": lengths[:1], "static": lengths[1:]}
+    # A draw below the defaults is refused before anything is flown or written.
+    assert cli_main(["validate", str(GENERAL_ONNX), "--episodes", "1", "--fixed-episodes", "0", "--difficulties",
+                     "0.5", "--seed-base", "1000000", "--out", str(tmp_path / "bad.json"), "--no-progress"]) == 2
+    assert "seed_base must be an integer in [2000000, " in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["val.json"]
 
 
 def test_a_folder_of_checkpoints_is_validated_in_name_order(tmp_path):

@@ -4,7 +4,8 @@ Flies each candidate (a ``.pt`` checkpoint, an ``.onnx`` policy, or a folder of 
 course start with deterministic actions, on generated courses from seed 2,000,000 (chains, and the same
 seeds laid out as one hall like the paper's static course) and on the shipped
 courses (static, dynamic, unknown, corridor, slalom, tiny) and the mirror images of static, dynamic, slalom
-and tiny, with episode seeds from 10,000: never Table 1's seeds, never the report's test courses. A ``.pt`` is flown from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
+and tiny, with episode seeds from 10,000: never Table 1's seeds, never the report's test courses.
+``--seed-base`` and ``--episode-seed-base`` (at least those defaults) fly an independent second draw. A ``.pt`` is flown from its ONNX export unless ``--as pt``. Prints one line per candidate as it finishes, the best by mean
 success (one per kind when goal-blind and goal-conditioned candidates are mixed: they fly different rows),
 and as its last line one JSON object; ``--out`` also writes that JSON (atomically).
 """
@@ -64,7 +65,8 @@ def cmd_validate(args) -> int:
     for top in tops:
         print(f"best: {top.path} (mean {100 * top.mean:.1f}% over {', '.join(top.success)})")
     doc = {"candidates": [r.to_dict() for r in results], "best": [t.path for t in tops], "noise": args.noise,
-           "generator_seed_base": V.VALIDATION_SEED_BASE, "episode_seed_base": V.VALIDATION_EPISODE_SEED_BASE}
+           "generator_seed_base": rows.get("seed_base", V.VALIDATION_SEED_BASE),
+           "episode_seed_base": rows.get("episode_seed_base", V.VALIDATION_EPISODE_SEED_BASE)}
     text = json.dumps(doc)
     if out is not None:
         runs.atomic_write_bytes(out, (text + "\n").encode())
@@ -73,7 +75,7 @@ def cmd_validate(args) -> int:
 
 
 ROW_OPTIONS = ("episodes", "fixed_episodes", "difficulties", "courses", "mirrored", "hall_difficulties", "repainted",
-               "repainted_difficulties")
+               "repainted_difficulties", "seed_base", "episode_seed_base")
 """Options passed to :func:`scannav.eval.validation.validate` only when given. The library is not imported
 here, so that building the parser stays cheap for every ``scannav`` command."""
 
@@ -96,6 +98,10 @@ def register(sub) -> None:
                    "from its own random palette of 1-4 colours (the goal sign keeps its H), '' for none (default none)")
     p.add_argument("--repainted-difficulties", type=_floats, help="comma-separated difficulties of generated "
                    "validation courses also flown repainted, '' for none (default none)")
+    p.add_argument("--seed-base", type=int, help="generator seed of the first generated course of each row, at "
+                   "least the default: another value is an independent draw, to confirm a pick (default 2000000)")
+    p.add_argument("--episode-seed-base", type=int, help="reset seed of each row's first episode, at least the "
+                   "default (default 10000)")
     p.add_argument("--as", dest="flown_as", choices=("onnx", "pt"), default="onnx",
                    help="fly a .pt from its ONNX export (default) or from the checkpoint")
     p.add_argument("--noise", default="off", help="camera noise profile: off (default) or kinect")

@@ -18,6 +18,11 @@ course start with deterministic actions on:
   policy flies unknown with waypoints every 5 m of its route (the report's navigator row), a goal-blind
   one without.
 
+A second, independent draw confirms a pick without the selection's luck: ``seed_base`` and
+``episode_seed_base`` (``scannav validate --seed-base --episode-seed-base``) move every row to other
+generator and reset seeds, for example 2,500,000 and 30,000. Both must stay at or above the defaults, so
+that no draw reaches training streams, the report's test courses or Table 1's seeds.
+
 By default a ``.pt`` candidate is **flown from its ONNX export**, the format users and the held-out
 courses fly. The reason is measured (``reports/notes.md``, navigator-s1): checkpoint 620 led on
 validation flown from the ``.pt`` and reached the unknown goal on 25 of 40 episodes from its ``.onnx``,
@@ -43,6 +48,8 @@ validation seeds for any n up to this, and so do the validation seeds' own rows.
 VALIDATION_EPISODE_SEED_BASE = 10_000
 """Reset seed of the first validation episode (Table 1 and the report fly 0..99; ``scannav watch`` too
 starts at 10,000)."""
+MAX_SEED = 2**31 - 1
+"""Largest generator or reset seed a validation row may reach (the int32 range every seed consumer takes)."""
 DEFAULT_DIFFICULTIES = (0.5, 1.0)
 """Generator difficulties of the default validation rows (the report's two test-course rows)."""
 DEFAULT_HALL_DIFFICULTIES = (0.5,)
@@ -74,7 +81,9 @@ def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int =
                      mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES,
                      hall_difficulties: Sequence[float] = DEFAULT_HALL_DIFFICULTIES,
                      repainted: Sequence[str] = DEFAULT_REPAINTED_COURSES,
-                     repainted_difficulties: Sequence[float] = DEFAULT_REPAINTED_DIFFICULTIES) -> list[CourseSpec]:
+                     repainted_difficulties: Sequence[float] = DEFAULT_REPAINTED_DIFFICULTIES,
+                     seed_base: int = VALIDATION_SEED_BASE,
+                     episode_seed_base: int = VALIDATION_EPISODE_SEED_BASE) -> list[CourseSpec]:
     """The validation rows for a policy with (``goal_input``) or without a goal input.
 
     ``episodes`` generated courses per difficulty, ``fixed_episodes`` episodes per fixed course (0 leaves
@@ -82,11 +91,20 @@ def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int =
     (rows labelled "<course>, mirrored"). On ``unknown`` a goal-conditioned policy gets waypoints every
     ``waypoint_spacing_m`` of the route. ``hall_difficulties`` add rows of ``episodes`` one-hall courses
     ("procgen hall d=<d>"), on the same generator seeds. ``repainted_difficulties`` and ``repainted`` add rows
-    of the same generated courses and fixed courses repainted from random palettes ("..., repainted"). ValueError
-    names a bad argument."""
+    of the same generated courses and fixed courses repainted from random palettes ("..., repainted").
+    Generated course k has generator seed ``seed_base + k`` and every row's episode k reset seed
+    ``episode_seed_base + k``. ValueError names a bad argument."""
     for name, n, lo in (("episodes", episodes, 1), ("fixed_episodes", fixed_episodes, 0)):
         if isinstance(n, bool) or not isinstance(n, int) or not lo <= n <= MAX_VALIDATION_EPISODES:
             raise ValueError(f"validation: {name} must be an integer in [{lo}, {MAX_VALIDATION_EPISODES}], got {n!r}")
+    # Below the defaults lie the report's test courses / training streams and Table 1's reset seeds.
+    for name, base, lo, n in (("seed_base", seed_base, VALIDATION_SEED_BASE, episodes),
+                              ("episode_seed_base", episode_seed_base, VALIDATION_EPISODE_SEED_BASE,
+                               max(episodes, fixed_episodes))):
+        if isinstance(base, bool) or not isinstance(base, int) or not lo <= base <= MAX_SEED - n:
+            raise ValueError(f"validation: {name} must be an integer in [{lo}, {MAX_SEED - n}] (below {lo} lie "
+                             f"{'training and the report' if name == 'seed_base' else 'Table 1 and the report'}"
+                             f"'s seeds), got {base!r}")
     if not difficulties and not hall_difficulties and not repainted_difficulties and \
             (fixed_episodes == 0 or not (courses or mirrored or repainted)):
         raise ValueError("validation: no rows (no difficulties, and no fixed courses or fixed_episodes=0)")
@@ -96,8 +114,8 @@ def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int =
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or not 0 <= d <= 1:
             raise ValueError(f"validation: difficulty must be a number in [0, 1], got {d!r}")
         specs.append(CourseSpec(f"procgen {'hall ' if hall else ''}d={float(d):.1f}" + (", repainted" if paint else ""),
-                                difficulty=float(d), episodes=episodes, seed_base=VALIDATION_SEED_BASE,
-                                episode_seed_base=VALIDATION_EPISODE_SEED_BASE, hall=hall, repainted=paint))
+                                difficulty=float(d), episodes=episodes, seed_base=seed_base,
+                                episode_seed_base=episode_seed_base, hall=hall, repainted=paint))
     if fixed_episodes:
         for c, mirror, paint in ([(c, False, False) for c in courses] + [(c, True, False) for c in mirrored]
                                  + [(c, False, True) for c in repainted]):
@@ -108,7 +126,7 @@ def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int =
             specs.append(CourseSpec(label + (", mirrored" if mirror else "") + (", repainted" if paint else ""),
                                     course=c, episodes=fixed_episodes,
                                     waypoint_spacing_m=waypoint_spacing_m if waypoints else None,
-                                    episode_seed_base=VALIDATION_EPISODE_SEED_BASE, mirrored=mirror, repainted=paint))
+                                    episode_seed_base=episode_seed_base, mirrored=mirror, repainted=paint))
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         raise ValueError(f"validation: rows must be unique, got {labels}")
@@ -208,16 +226,23 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
              mirrored: Sequence[str] = DEFAULT_MIRRORED_COURSES,
              hall_difficulties: Sequence[float] = DEFAULT_HALL_DIFFICULTIES,
              repainted: Sequence[str] = DEFAULT_REPAINTED_COURSES,
-             repainted_difficulties: Sequence[float] = DEFAULT_REPAINTED_DIFFICULTIES, flown_as: str = "onnx",
+             repainted_difficulties: Sequence[float] = DEFAULT_REPAINTED_DIFFICULTIES,
+             seed_base: int = VALIDATION_SEED_BASE, episode_seed_base: int = VALIDATION_EPISODE_SEED_BASE,
+             flown_as: str = "onnx",
              noise: NoiseConfig = NOISE_OFF, noise_name: str = "off",
              max_steps: int | None = None, progress=None, on_result=None) -> list[CandidateResult]:
-    """Fly every candidate of ``paths`` (:func:`expand_candidates`) on its :func:`validation_specs`.
+    """Fly every candidate of ``paths`` (:func:`expand_candidates`) on its :func:`validation_specs`
+    (``seed_base`` and ``episode_seed_base`` as there).
 
     Every candidate is loaded (and a ``.pt`` exported when ``flown_as`` is "onnx") before the first
     flight, so a bad file fails before minutes are spent. ``on_result(result)`` is called after each
     candidate. Returns the results in candidate order; :func:`best` picks one."""
     if flown_as not in FLOWN_AS:
         raise ValueError(f"validation: flown_as must be one of {FLOWN_AS}, got {flown_as!r}")
+    validation_specs(False, episodes, fixed_episodes, difficulties, courses, mirrored=mirrored,
+                     hall_difficulties=hall_difficulties, repainted=repainted,
+                     repainted_difficulties=repainted_difficulties, seed_base=seed_base,
+                     episode_seed_base=episode_seed_base)  # bad rows fail before any candidate is loaded
     files = expand_candidates(paths)
     out = []
     with tempfile.TemporaryDirectory(prefix="scannav-validate-") as td:
@@ -227,7 +252,8 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
             policy, how = _load(p, flown_as, Path(td))
             specs = validation_specs(has_goal_input(policy), episodes, fixed_episodes, difficulties, courses,
                                      mirrored=mirrored, hall_difficulties=hall_difficulties, repainted=repainted,
-                                     repainted_difficulties=repainted_difficulties)
+                                     repainted_difficulties=repainted_difficulties, seed_base=seed_base,
+                                     episode_seed_base=episode_seed_base)
             loaded.append((p, policy, how, specs, time.perf_counter() - t0))
         for p, policy, how, specs, t_load in loaded:
             t0 = time.perf_counter()
