@@ -109,9 +109,6 @@ def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarr
         p = p + step
     if prims is not None and len(prims) == 0:  # nothing within reach
         return np.full(k_n, np.inf), p
-    if follower.table.m == 0:  # one scene for every step: one distance query for all the points
-        d = primitive_sdf(course.geometry, np.concatenate(pts).reshape(-1, 3), prims=prims).min(axis=1)
-        return d.reshape(horizon_steps, k_n, 2).min(axis=(0, 2)), p
     geometry = course.geometry
     cols = np.arange(len(geometry.mover)) if prims is None else prims
     moving = geometry.mover[cols] >= 0
@@ -119,7 +116,7 @@ def held_actions_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarr
     if not moving.all():  # the static primitives do not move: one query for every step's points
         d = primitive_sdf(geometry, np.concatenate(pts).reshape(-1, 3), prims=cols[~moving]).min(axis=1)
         best = d.reshape(horizon_steps, k_n, 2).min(axis=(0, 2))
-    if not moving.any():
+    if not moving.any():  # a course without movers: one scene for every step
         return best, p
     s0_m, dirs0 = w.mover_s_m[follower.i].copy(), w.mover_dir[follower.i].copy()
     count = int(w.action_count[follower.i])
