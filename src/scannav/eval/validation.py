@@ -98,13 +98,13 @@ def validation_specs(goal_input: bool, episodes: int = 40, fixed_episodes: int =
         if isinstance(n, bool) or not isinstance(n, int) or not lo <= n <= MAX_VALIDATION_EPISODES:
             raise ValueError(f"validation: {name} must be an integer in [{lo}, {MAX_VALIDATION_EPISODES}], got {n!r}")
     # Below the defaults lie the report's test courses / training streams and Table 1's reset seeds.
-    for name, base, lo, n in (("seed_base", seed_base, VALIDATION_SEED_BASE, episodes),
-                              ("episode_seed_base", episode_seed_base, VALIDATION_EPISODE_SEED_BASE,
-                               max(episodes, fixed_episodes))):
+    for name, base, lo, n, below in (
+            ("seed_base", seed_base, VALIDATION_SEED_BASE, episodes, "training and the report"),
+            ("episode_seed_base", episode_seed_base, VALIDATION_EPISODE_SEED_BASE, max(episodes, fixed_episodes),
+             "Table 1 and the report")):
         if isinstance(base, bool) or not isinstance(base, int) or not lo <= base <= MAX_SEED - n:
             raise ValueError(f"validation: {name} must be an integer in [{lo}, {MAX_SEED - n}] (below {lo} lie "
-                             f"{'training and the report' if name == 'seed_base' else 'Table 1 and the report'}"
-                             f"'s seeds), got {base!r}")
+                             f"{below}'s seeds), got {base!r}")
     if not difficulties and not hall_difficulties and not repainted_difficulties and \
             (fixed_episodes == 0 or not (courses or mirrored or repainted)):
         raise ValueError("validation: no rows (no difficulties, and no fixed courses or fixed_episodes=0)")
@@ -239,10 +239,12 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
     candidate. Returns the results in candidate order; :func:`best` picks one."""
     if flown_as not in FLOWN_AS:
         raise ValueError(f"validation: flown_as must be one of {FLOWN_AS}, got {flown_as!r}")
-    validation_specs(False, episodes, fixed_episodes, difficulties, courses, mirrored=mirrored,
-                     hall_difficulties=hall_difficulties, repainted=repainted,
-                     repainted_difficulties=repainted_difficulties, seed_base=seed_base,
-                     episode_seed_base=episode_seed_base)  # bad rows fail before any candidate is loaded
+    # Both kinds' rows, built before any candidate is loaded, so that bad rows fail first.
+    specs_of = {goal: validation_specs(goal, episodes, fixed_episodes, difficulties, courses, mirrored=mirrored,
+                                       hall_difficulties=hall_difficulties, repainted=repainted,
+                                       repainted_difficulties=repainted_difficulties, seed_base=seed_base,
+                                       episode_seed_base=episode_seed_base)
+                for goal in (False, True)}
     files = expand_candidates(paths)
     out = []
     with tempfile.TemporaryDirectory(prefix="scannav-validate-") as td:
@@ -250,10 +252,7 @@ def validate(paths: Sequence[str | Path], *, episodes: int = 40, fixed_episodes:
         for p in files:
             t0 = time.perf_counter()
             policy, how = _load(p, flown_as, Path(td))
-            specs = validation_specs(has_goal_input(policy), episodes, fixed_episodes, difficulties, courses,
-                                     mirrored=mirrored, hall_difficulties=hall_difficulties, repainted=repainted,
-                                     repainted_difficulties=repainted_difficulties, seed_base=seed_base,
-                                     episode_seed_base=episode_seed_base)
+            specs = specs_of[has_goal_input(policy)]
             loaded.append((p, policy, how, specs, time.perf_counter() - t0))
         for p, policy, how, specs, t_load in loaded:
             t0 = time.perf_counter()
