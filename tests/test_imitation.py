@@ -426,8 +426,8 @@ def test_stalled_policy_is_labelled_only_where_the_way_on_is_open():
     gain = float(route_gain_m(f, pos[0], end)[0])
     assert clear[0] >= 0.45 and labels[0][0] > -1.0
     assert gain >= 0.5 * 1.8 - 1e-9 and gain >= STALL_FACTOR * 0.3
-    assert teacher.take_counts() == {"labels": 3, "unsafe": 0, "stalled": 1}
-    assert teacher.counts == {"labels": 0, "unsafe": 0, "stalled": 0}
+    assert teacher.take_counts() == {"labels": 3, "unsafe": 0, "stalled": 1, "mover_zone": 0}
+    assert teacher.counts == {"labels": 0, "unsafe": 0, "stalled": 0, "mover_zone": 0}
     strict = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe", stall_gain_m=1.0)
     assert strict(student)[1].tolist() == [0.0, 0.0, 0.0]
     for bad, msg in ((dict(stall_gain_m=-0.1), "stall_gain_m must be >= 0"),

@@ -151,6 +151,10 @@ class PPOConfig:
     """With ``imitation_only_unsafe``: judge the policy's action, and the nearest-safe label, safe only if it stays
     clear whichever way the moving walls and nets go (``RouteTeacher(mover_worst_case=True)``; one frame does not
     show a mover's direction); False (default): the movers' true directions."""
+    imitation_mover_zone_m: float = 0.0
+    """With ``imitation_only_unsafe``: also count a label, the mover-aware route follower's action (stop in front
+    of a moving wall or net, wait for its gap, go), at every state within this distance (m) of the box a mover
+    sweeps over its travel (``RouteTeacher(mover_zone_m=)``); 0 (default): unsafe actions only."""
     imitation_replay_size: int = 0
     """Labelled states (label weight > 0) of past rollouts kept for the imitation term, oldest dropped first
     (:class:`scannav.agent.imitation_replay.LabelledReplay`); each minibatch then also adds
@@ -200,6 +204,13 @@ class PPOConfig:
                                                      and self.imitation_label != "nearest_safe"):
             raise ValueError(f"PPOConfig.imitation_stall_gain_m must be >= 0, and > 0 needs imitation_label "
                              f"'nearest_safe'; got {self.imitation_stall_gain_m} with {self.imitation_label!r}")
+        if isinstance(self.imitation_mover_zone_m, bool) or not isinstance(self.imitation_mover_zone_m, (int, float)) \
+                or not (math.isfinite(self.imitation_mover_zone_m) and self.imitation_mover_zone_m >= 0):
+            raise ValueError(f"PPOConfig.imitation_mover_zone_m must be a finite distance >= 0 m, "
+                             f"got {self.imitation_mover_zone_m!r}")
+        if self.imitation_mover_zone_m > 0 and not self.imitation_only_unsafe:
+            raise ValueError("PPOConfig.imitation_mover_zone_m adds labels in front of movers to the unsafe ones: "
+                             "it needs imitation_only_unsafe=True")
         if self.imitation_mover_worst_case and not self.imitation_only_unsafe:
             raise ValueError("PPOConfig.imitation_mover_worst_case judges the policy's actions: it needs "
                              "imitation_only_unsafe=True")

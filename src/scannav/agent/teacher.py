@@ -49,6 +49,14 @@ route moving away: go; moving in: wait), and a single-frame policy can only aver
 the navigator flies at full speed into walls as they slide over its crossing (reports/notes.md). In this mode
 an action is safe only if it stays clear whichever way the movers go, so the label is a function of what one
 frame shows: wait in front of a mover until its gap is wide enough to be crossed against the worst case.
+
+**Labels in front of movers** (``mover_zone_m``, ``scannav train --imitate-mover-zone M``). A nearest-safe label
+reacts to one hold (3 actions): it stops the policy just short of a wall that slides over its crossing, inside the
+sweep the wall comes back through, and the drone cannot fly backwards (the minimum forward step is 0). Crossing a
+mover is a plan: stop in front of its sweep, wait for the gap, then go, which is what the mover-aware route
+follower flies (every generated course). In this mode every state within ``mover_zone_m`` of the box a moving
+wall or net sweeps over its whole travel (:func:`mover_sweep_boxes_m`) is labelled (weight 1) with the mover-aware
+follower's action, whatever the policy does there; elsewhere the unsafe test and its label are as above.
 """
 
 from __future__ import annotations
@@ -60,7 +68,7 @@ import numpy as np
 from ..eval.scripted import MoverAwareFollower
 from .config import IMITATION_LABELS
 from ..world.distance import primitive_sdf
-from ..world.motion import advance_movers, mover_offsets_m
+from ..world.motion import MoverTable, advance_movers, mover_offsets_m
 
 
 MOVER_WORST_CASE = ("the movers' true directions of travel and every mover's direction reversed at once: the "
@@ -135,6 +143,35 @@ def held_action_clearance_m(follower: MoverAwareFollower, pos_world_m: np.ndarra
     actions from the pose (:func:`held_actions_clearance_m` for one action)."""
     return float(held_actions_clearance_m(follower, pos_world_m, yaw_rad, action, horizon_steps,
                                           mover_worst_case=mover_worst_case)[0][0])
+
+
+def mover_sweep_boxes_m(course) -> tuple[np.ndarray, np.ndarray]:
+    """(lo (M, 3), hi (M, 3)) world m: per mover of ``course``, the axis-aligned box that its primitives cover
+    over its whole travel (the hull of their boxes at both travel limits: a mover moves along a straight axis).
+    A mover that moves no primitive gets an empty box (lo = +inf, hi = -inf)."""
+    table = MoverTable.from_movers(course.movers)
+    g = course.geometry
+    lo, hi = np.full((table.m, 3), np.inf), np.full((table.m, 3), -np.inf)
+    for s_m in (table.s_min_m, table.s_max_m):
+        a_lo, a_hi = g.aabb_m(mover_offsets_m(table, s_m))
+        for j in range(table.m):
+            sel = g.mover == j
+            if sel.any():
+                lo[j] = np.minimum(lo[j], a_lo[sel].min(axis=0))
+                hi[j] = np.maximum(hi[j], a_hi[sel].max(axis=0))
+    return lo, hi
+
+
+def box_distance_m(lo: np.ndarray, hi: np.ndarray, pos_world_m: np.ndarray) -> float:
+    """Least Euclidean distance (m) from ``pos_world_m`` (3,) to the boxes ``lo``/``hi`` (M, 3); 0 inside one,
+    inf for none (empty boxes, lo > hi, are never near)."""
+    if len(lo) == 0:
+        return float("inf")
+    p = np.asarray(pos_world_m, dtype=np.float64)
+    gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+    d = np.sqrt(np.sum(gap ** 2, axis=1))
+    d[np.any(lo > hi, axis=1)] = np.inf
+    return float(d.min())
 
 
 def candidate_actions(levels: int = 5) -> np.ndarray:
@@ -216,14 +253,16 @@ class RouteTeacher:
 
     def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 3,
                  margin_m: float | None = None, label: str = "route", stall_gain_m: float = 0.0,
-                 mover_worst_case: bool = False) -> None:
+                 mover_worst_case: bool = False, mover_zone_m: float = 0.0) -> None:
         """``margin_m`` None: the env's own onboard collision distance (``EnvConfig.detector.threshold_m``).
         ``label``: one of :data:`scannav.agent.config.IMITATION_LABELS`; ``"nearest_safe"`` needs
         ``only_when_unsafe``. ``stall_gain_m`` > 0 (needs ``"nearest_safe"``): also label where the policy's
         action is safe but, held for ``horizon_steps`` actions, gains less than ``stall_gain_m`` of route arc
         length while the nearest-safe label gains at least twice that (:data:`STALL_FACTOR`).
         ``mover_worst_case`` (needs ``only_when_unsafe``): both the unsafe test and the nearest-safe label's
-        safety hold over :data:`MOVER_WORST_CASE`."""
+        safety hold over :data:`MOVER_WORST_CASE`. ``mover_zone_m`` > 0 (needs ``only_when_unsafe``): every state
+        within that distance of a mover's swept box (:func:`mover_sweep_boxes_m`) is labelled with the mover-aware
+        route follower's action, weight 1."""
         if label not in IMITATION_LABELS:
             raise ValueError(f"RouteTeacher: label must be one of {IMITATION_LABELS}, got {label!r}")
         if label == "nearest_safe" and not only_when_unsafe:
@@ -232,6 +271,11 @@ class RouteTeacher:
         if not stall_gain_m >= 0 or (stall_gain_m > 0 and label != "nearest_safe"):
             raise ValueError(f"RouteTeacher: stall_gain_m must be >= 0 and needs label='nearest_safe' when > 0, "
                              f"got {stall_gain_m} with label={label!r}")
+        if not (np.isfinite(mover_zone_m) and mover_zone_m >= 0):
+            raise ValueError(f"RouteTeacher: mover_zone_m must be a finite distance >= 0 m, got {mover_zone_m}")
+        if mover_zone_m > 0 and not only_when_unsafe:
+            raise ValueError("RouteTeacher(mover_zone_m > 0) adds labels in front of movers to the unsafe ones: it "
+                             "needs only_when_unsafe=True (otherwise every label counts already)")
         if mover_worst_case and not only_when_unsafe:
             raise ValueError("RouteTeacher(mover_worst_case=True) judges the policy's actions: it needs "
                              "only_when_unsafe=True")
@@ -250,13 +294,22 @@ class RouteTeacher:
         self.label = label
         self.stall_gain_m = float(stall_gain_m)
         self.mover_worst_case = bool(mover_worst_case)
+        self.mover_zone_m = float(mover_zone_m)
         self._candidates = candidate_actions() if label == "nearest_safe" else None
-        self.counts = {"labels": 0, "unsafe": 0, "stalled": 0}
-        """Labels judged, and those given weight 1 because the policy's action was unsafe or stalled, since
-        :meth:`take_counts` last ran."""
+        self.counts = {"labels": 0, "unsafe": 0, "stalled": 0, "mover_zone": 0}
+        """Labels judged, and those given weight 1 because the policy's action was unsafe or stalled or the drone
+        was in front of a mover (``mover_zone_m``), since :meth:`take_counts` last ran."""
         self._multi = hasattr(task, "tasks")
         # Keyed by the sub-task object itself (weakly): a freed task's id may be reused by a new course's.
         self._followers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._sweeps: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # task -> its movers' swept boxes
+
+    def _in_mover_zone(self, task, pos_world_m: np.ndarray) -> bool:
+        """Whether ``pos_world_m`` is within ``mover_zone_m`` of a swept box of ``task``'s course's movers."""
+        boxes = self._sweeps.get(task)
+        if boxes is None:
+            boxes = self._sweeps[task] = mover_sweep_boxes_m(task.course)
+        return box_distance_m(*boxes, pos_world_m) <= self.mover_zone_m
 
     def _follower(self, task, index: int) -> MoverAwareFollower:
         per_task = self._followers.get(task)
@@ -272,8 +325,8 @@ class RouteTeacher:
         """(labels (N, 3) float32, weights (N,) float32) for the current observations.
 
         ``student_actions`` (N, 3): the policy's deterministic actions there, needed with ``only_when_unsafe``
-        (weights 1 where holding them comes within ``margin_m`` of an obstacle, else 0); otherwise every
-        weight is 1.
+        (weights 1 where holding them comes within ``margin_m`` of an obstacle, or where the drone is in front of
+        a mover with ``mover_zone_m`` > 0, else 0); otherwise every weight is 1.
         """
         if self.only_when_unsafe and student_actions is None:
             raise ValueError("RouteTeacher(only_when_unsafe=True) needs the policy's actions to judge them")
@@ -282,9 +335,13 @@ class RouteTeacher:
         out = np.empty((self.num_envs, 3), dtype=np.float32)
         weight = np.ones(self.num_envs, dtype=np.float32)
         for i in range(self.num_envs):
-            f = self._follower(task.tasks[i], 0) if self._multi else self._follower(task, i)
+            sub = task.tasks[i] if self._multi else task
+            f = self._follower(sub, 0) if self._multi else self._follower(task, i)
             p = pos[i].copy()
             out[i] = f.act_pose(p, float(yaw[i]))
+            if self.only_when_unsafe and self.mover_zone_m > 0 and self._in_mover_zone(sub, p):
+                self.counts["mover_zone"] += 1  # weight 1 (set above): the mover-aware follower's plan
+                continue
             if self.only_when_unsafe:
                 clear, end = held_actions_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps,
                                                       cutoff_m=self.margin_m, mover_worst_case=self.mover_worst_case)

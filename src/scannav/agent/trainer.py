@@ -119,7 +119,8 @@ class Trainer:
             teacher = RouteTeacher(envs, only_when_unsafe=config.ppo.imitation_only_unsafe,
                                    label=config.ppo.imitation_label,
                                    stall_gain_m=config.ppo.imitation_stall_gain_m,
-                                   mover_worst_case=config.ppo.imitation_mover_worst_case)  # clear error: bad env
+                                   mover_worst_case=config.ppo.imitation_mover_worst_case,
+                                   mover_zone_m=config.ppo.imitation_mover_zone_m)  # clear error: bad env
         mover_labeler = None
         if config.ppo.mover_aux_coef > 0:
             from .mover_labels import MoverLabeler
@@ -363,6 +364,7 @@ class Trainer:
                 if c["labels"]:
                     m["charts/teacher_unsafe_share"] = c["unsafe"] / c["labels"]
                     m["charts/teacher_stall_share"] = c["stalled"] / c["labels"]
+                    m["charts/teacher_mover_zone_share"] = c["mover_zone"] / c["labels"]
         if self.replay is not None:
             m["charts/imitation_replay_states"] = float(len(self.replay))
             if s.imitation_replay_loss is not None:

@@ -100,6 +100,10 @@ def register(sub) -> None:
                    help="with --imitate-when unsafe or --imitate-label nearest-safe: known (default): the teacher "
                         "judges safety with the movers' true directions; either: an action is safe only if it "
                         "stays clear whichever way the moving walls and nets go (one frame does not show it)")
+    t.add_argument("--imitate-mover-zone", type=float, default=0.0, metavar="M",
+                   help="with --imitate-when unsafe or --imitate-label nearest-safe: also label every state within M "
+                        "metres of the box a moving wall or net sweeps, with the mover-aware route follower's action "
+                        "(stop in front, wait for the gap, go; default 0: off)")
     t.add_argument("--imitate-replay", type=int, default=0, metavar="N",
                    help="keep the labelled states of past rollouts, up to N (oldest dropped first), and have each "
                         "minibatch also regress the policy on a sample of them (DAgger's aggregated data set; "
@@ -220,6 +224,7 @@ def build_train_config(args):
                     imitation_label=(args.imitate_label or "route").replace("-", "_"),
                     imitation_stall_gain_m=args.imitate_stall,
                     imitation_mover_worst_case=args.imitate_movers == "either",
+                    imitation_mover_zone_m=args.imitate_mover_zone,
                     imitation_replay_size=args.imitate_replay,
                     **({} if args.imitate_replay_batch is None else {"imitation_replay_batch": args.imitate_replay_batch}),
                     **({} if args.imitate_replay_coef is None else {"imitation_replay_coef": args.imitate_replay_coef}),
@@ -398,11 +403,11 @@ def cmd_train(args) -> int:
         if args.anneal_lr:
             raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
         if (args.imitate or args.imitate_decay_steps or args.imitate_when or args.imitate_label or args.imitate_stall
-                or args.imitate_movers or args.imitate_replay or args.imitate_replay_batch is not None
-                or args.imitate_replay_coef is not None):
+                or args.imitate_movers or args.imitate_mover_zone or args.imitate_replay
+                or args.imitate_replay_batch is not None or args.imitate_replay_coef is not None):
             raise ValueError("--imitate, --imitate-when, --imitate-label, --imitate-stall, --imitate-movers, "
-                             "--imitate-replay(-batch, -coef) and --imitate-decay-steps belong to a fresh run; "
-                             "--resume keeps the run's own")
+                             "--imitate-mover-zone, --imitate-replay(-batch, -coef) and --imitate-decay-steps belong "
+                             "to a fresh run; --resume keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
@@ -418,6 +423,11 @@ def cmd_train(args) -> int:
                                                     or args.imitate_label == "nearest-safe"):
             raise ValueError("--imitate-movers either judges the policy's actions: it needs --imitate-when unsafe "
                              "or --imitate-label nearest-safe")
+        if not (math.isfinite(args.imitate_mover_zone) and args.imitate_mover_zone >= 0):
+            raise ValueError(f"--imitate-mover-zone must be a finite distance >= 0 metres, got {args.imitate_mover_zone}")
+        if args.imitate_mover_zone and not (args.imitate_when == "unsafe" or args.imitate_label == "nearest-safe"):
+            raise ValueError("--imitate-mover-zone adds labels in front of movers to the unsafe ones: it needs "
+                             "--imitate C with --imitate-when unsafe or --imitate-label nearest-safe")
         if args.imitate_replay < 0:
             raise ValueError(f"--imitate-replay must be >= 0 states, got {args.imitate_replay}")
         if (args.imitate_replay or args.imitate_replay_batch is not None or args.imitate_replay_coef is not None) \
