@@ -175,3 +175,61 @@ def test_cli_flag_reaches_the_run_is_logged_and_bad_uses_are_refused(tmp_path, c
         assert msg in capsys.readouterr().err, argv
     assert sorted(p.name for p in (tmp_path / "mz" / "checkpoints").iterdir()) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mz"]  # the refused runs wrote no folder
+
+
+def test_hold_zone_labels_only_where_the_follower_holds_and_keep_the_policy_s_rotation(two_movers):
+    """``mover_zone_label="hold"``: of the four drones (two before the closed wall's sweep, where the follower
+    holds; 4 m before it, outside the zone; past the net, inside the zone, where the follower flies on), only the
+    two where the follower returns its hold action get weight 1, labelled gas -1 and no climb with the policy's
+    rotation (clipped to the action bounds); the one past the net is judged by the unsafe test (a hover is safe:
+    weight 0), where the "follower" zone label gives it weight 1."""
+    from scannav.eval.scripted import HOLD_ACTION
+
+    envs = ScanNavVectorEnv(two_movers, num_envs=4, config=EnvConfig(obs_mode="depth"))
+    hold = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe", mover_zone_m=2.5, mover_zone_label="hold")
+    follower = RouteTeacher(envs, only_when_unsafe=True, label="nearest_safe", mover_zone_m=2.5)
+    envs.reset(seed=0)
+    w = envs.task.world
+    w.mover_s_m[:] = [2.25, 0.0]
+    w.mover_dir[:] = [-1.0, 1.0]
+    w.pos_world_m[:] = [[4.9, 2.2, 1.5], [5.2, 2.2, 1.5], [1.9, 2.2, 1.5], [10.52, 0.0, 1.4]]
+    w.yaw_rad[:] = 0.0
+    a = np.tile(HOVER, (4, 1)).astype(np.float32)
+    a[:, 1] = [0.4, 1.7, -0.3, 0.2]  # the policy turns while it hovers
+    acts = [MoverAwareFollower(envs.course, w, WorldConfig().flight, index=i).act_pose(w.pos_world_m[i].copy(), 0.0)
+            for i in range(4)]
+    assert [np.array_equal(x, HOLD_ACTION) for x in acts] == [True, True, False, False]
+    labels, weights = hold(a)
+    assert weights.tolist() == [1.0, 1.0, 0.0, 0.0]
+    np.testing.assert_allclose(labels[0], [-1.0, 0.4, 0.0], atol=1e-6)
+    np.testing.assert_allclose(labels[1], [-1.0, 1.0, 0.0], atol=1e-6)  # 1.7 clipped to the bound
+    assert hold.take_counts() == {"labels": 4, "unsafe": 0, "stalled": 0, "mover_zone": 2}
+    assert follower(a)[1].tolist() == [1.0, 1.0, 0.0, 1.0]
+
+
+def test_hold_zone_label_is_refused_where_it_means_nothing(tmp_path, capsys):
+    for bad in ("wait", "", None):
+        with pytest.raises(ValueError, match="imitation_mover_zone_label must be one of"):
+            PPOConfig(imitation_coef=1.0, imitation_only_unsafe=True, imitation_mover_zone_m=2.0,
+                      imitation_mover_zone_label=bad)
+    with pytest.raises(ValueError, match="imitation_mover_zone_label 'hold' says what is labelled"):
+        PPOConfig(imitation_coef=1.0, imitation_only_unsafe=True, imitation_mover_zone_label="hold")
+    assert PPOConfig().imitation_mover_zone_label == "follower"
+    envs = ScanNavVectorEnv("tiny", num_envs=1, config=EnvConfig(obs_mode="depth"))
+    with pytest.raises(ValueError, match="mover_zone_label must be one of"):
+        RouteTeacher(envs, only_when_unsafe=True, mover_zone_m=1.0, mover_zone_label="wait")
+    with pytest.raises(ValueError, match="needs mover_zone_m > 0"):
+        RouteTeacher(envs, only_when_unsafe=True, mover_zone_label="hold")
+    rd = str(tmp_path)
+    assert main(["train", *ARGS, "--imitate", "2", "--imitate-label", "nearest-safe", "--imitate-mover-zone", "3",
+                 "--imitate-mover-zone-label", "hold", "--name", "mh", "--runs-dir", rd]) == 0
+    assert runs.read_run_config(tmp_path / "mh")["train"]["ppo"]["imitation_mover_zone_label"] == "hold"
+    for argv, msg in (
+        (["--imitate", "1", "--imitate-label", "nearest-safe", "--imitate-mover-zone-label", "hold", "--name", "h1"],
+         "--imitate-mover-zone-label says what is labelled"),
+        (["--resume", "--imitate-mover-zone-label", "hold", "--name", "mh"], "belong to a fresh run"),
+    ):
+        full = ["--total-steps", "128", "--no-progress", *argv] if "--resume" in argv else [*ARGS, *argv]
+        assert main(["train", *full, "--runs-dir", rd]) == 2, argv
+        assert msg in capsys.readouterr().err, argv
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mh"]

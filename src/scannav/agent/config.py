@@ -31,6 +31,9 @@ ROLLOUT_MODES = ("horizon", "episode")
 IMITATION_LABELS = ("route", "nearest_safe")
 """``PPOConfig.imitation_label`` values: the route follower's action, or (where the policy's action is unsafe)
 the nearest safe candidate that makes progress (:func:`scannav.agent.teacher.nearest_safe_action`)."""
+MOVER_ZONE_LABELS = ("follower", "hold")
+"""``PPOConfig.imitation_mover_zone_label`` values: in front of a mover, the mover-aware follower's action
+everywhere, or only where it holds position, and then as a hold that keeps the policy's own rotation."""
 DEVICES = ("cpu", "cuda", "auto")
 AMP_MODES = ("off", "bf16", "fp16")
 REWARD_TERMS = ("collision", "area", "goal", "motivation")
@@ -155,6 +158,12 @@ class PPOConfig:
     """With ``imitation_only_unsafe``: also count a label, the mover-aware route follower's action (stop in front
     of a moving wall or net, wait for its gap, go), at every state within this distance (m) of the box a mover
     sweeps over its travel (``RouteTeacher(mover_zone_m=)``); 0 (default): unsafe actions only."""
+    imitation_mover_zone_label: str = "follower"
+    """With ``imitation_mover_zone_m`` > 0, what is labelled in front of a mover (:data:`MOVER_ZONE_LABELS`):
+    "follower" (default), the mover-aware follower's action at every state there; "hold", only the states where
+    the follower holds position, labelled gas -1 and no climb with the policy's own rotation kept (the follower's
+    pure-pursuit heading is a style the policy need not copy); elsewhere in the zone the unsafe test applies
+    (``RouteTeacher(mover_zone_label=)``)."""
     imitation_replay_size: int = 0
     """Labelled states (label weight > 0) of past rollouts kept for the imitation term, oldest dropped first
     (:class:`scannav.agent.imitation_replay.LabelledReplay`); each minibatch then also adds
@@ -211,6 +220,12 @@ class PPOConfig:
         if self.imitation_mover_zone_m > 0 and not self.imitation_only_unsafe:
             raise ValueError("PPOConfig.imitation_mover_zone_m adds labels in front of movers to the unsafe ones: "
                              "it needs imitation_only_unsafe=True")
+        if self.imitation_mover_zone_label not in MOVER_ZONE_LABELS:
+            raise ValueError(f"PPOConfig.imitation_mover_zone_label must be one of {MOVER_ZONE_LABELS}, got "
+                             f"{self.imitation_mover_zone_label!r}")
+        if self.imitation_mover_zone_label != "follower" and self.imitation_mover_zone_m <= 0:
+            raise ValueError(f"PPOConfig.imitation_mover_zone_label {self.imitation_mover_zone_label!r} says what is "
+                             "labelled in front of movers: it needs imitation_mover_zone_m > 0")
         if self.imitation_mover_worst_case and not self.imitation_only_unsafe:
             raise ValueError("PPOConfig.imitation_mover_worst_case judges the policy's actions: it needs "
                              "imitation_only_unsafe=True")

@@ -57,6 +57,10 @@ mover is a plan: stop in front of its sweep, wait for the gap, then go, which is
 follower flies (every generated course). In this mode every state within ``mover_zone_m`` of the box a moving
 wall or net sweeps over its whole travel (:func:`mover_sweep_boxes_m`) is labelled (weight 1) with the mover-aware
 follower's action, whatever the policy does there; elsewhere the unsafe test and its label are as above.
+With ``mover_zone_label="hold"`` only the zone's states where the follower holds position are labelled this way,
+gas -1 and no climb with the policy's own rotation: in front of movers the follower's labels differ from the
+policy's actions mostly in heading and climb, a pure-pursuit style the policy need not copy, while the wait
+itself is a small share of them (reports/notes.md, "Movers: where the navigator fails").
 """
 
 from __future__ import annotations
@@ -65,8 +69,8 @@ import weakref
 
 import numpy as np
 
-from ..eval.scripted import MoverAwareFollower
-from .config import IMITATION_LABELS
+from ..eval.scripted import HOLD_ACTION, MoverAwareFollower
+from .config import IMITATION_LABELS, MOVER_ZONE_LABELS
 from ..world.distance import primitive_sdf
 from ..world.motion import MoverTable, advance_movers, mover_offsets_m
 
@@ -253,7 +257,8 @@ class RouteTeacher:
 
     def __init__(self, envs, only_when_unsafe: bool = False, horizon_steps: int = 3,
                  margin_m: float | None = None, label: str = "route", stall_gain_m: float = 0.0,
-                 mover_worst_case: bool = False, mover_zone_m: float = 0.0) -> None:
+                 mover_worst_case: bool = False, mover_zone_m: float = 0.0,
+                 mover_zone_label: str = "follower") -> None:
         """``margin_m`` None: the env's own onboard collision distance (``EnvConfig.detector.threshold_m``).
         ``label``: one of :data:`scannav.agent.config.IMITATION_LABELS`; ``"nearest_safe"`` needs
         ``only_when_unsafe``. ``stall_gain_m`` > 0 (needs ``"nearest_safe"``): also label where the policy's
@@ -262,7 +267,9 @@ class RouteTeacher:
         ``mover_worst_case`` (needs ``only_when_unsafe``): both the unsafe test and the nearest-safe label's
         safety hold over :data:`MOVER_WORST_CASE`. ``mover_zone_m`` > 0 (needs ``only_when_unsafe``): every state
         within that distance of a mover's swept box (:func:`mover_sweep_boxes_m`) is labelled with the mover-aware
-        route follower's action, weight 1."""
+        route follower's action, weight 1. ``mover_zone_label`` (:data:`MOVER_ZONE_LABELS`): "follower" labels every
+        state there so; "hold" only those where the follower holds (:data:`~scannav.eval.scripted.HOLD_ACTION`),
+        with the policy's own rotation kept, and judges the others by the unsafe test."""
         if label not in IMITATION_LABELS:
             raise ValueError(f"RouteTeacher: label must be one of {IMITATION_LABELS}, got {label!r}")
         if label == "nearest_safe" and not only_when_unsafe:
@@ -276,6 +283,12 @@ class RouteTeacher:
         if mover_zone_m > 0 and not only_when_unsafe:
             raise ValueError("RouteTeacher(mover_zone_m > 0) adds labels in front of movers to the unsafe ones: it "
                              "needs only_when_unsafe=True (otherwise every label counts already)")
+        if mover_zone_label not in MOVER_ZONE_LABELS:
+            raise ValueError(f"RouteTeacher: mover_zone_label must be one of {MOVER_ZONE_LABELS}, got "
+                             f"{mover_zone_label!r}")
+        if mover_zone_label != "follower" and mover_zone_m <= 0:
+            raise ValueError(f"RouteTeacher(mover_zone_label={mover_zone_label!r}) says what is labelled in front of "
+                             "movers: it needs mover_zone_m > 0")
         if mover_worst_case and not only_when_unsafe:
             raise ValueError("RouteTeacher(mover_worst_case=True) judges the policy's actions: it needs "
                              "only_when_unsafe=True")
@@ -295,6 +308,7 @@ class RouteTeacher:
         self.stall_gain_m = float(stall_gain_m)
         self.mover_worst_case = bool(mover_worst_case)
         self.mover_zone_m = float(mover_zone_m)
+        self.mover_zone_label = mover_zone_label
         self._candidates = candidate_actions() if label == "nearest_safe" else None
         self.counts = {"labels": 0, "unsafe": 0, "stalled": 0, "mover_zone": 0}
         """Labels judged, and those given weight 1 because the policy's action was unsafe or stalled or the drone
@@ -340,8 +354,15 @@ class RouteTeacher:
             p = pos[i].copy()
             out[i] = f.act_pose(p, float(yaw[i]))
             if self.only_when_unsafe and self.mover_zone_m > 0 and self._in_mover_zone(sub, p):
-                self.counts["mover_zone"] += 1  # weight 1 (set above): the mover-aware follower's plan
-                continue
+                if self.mover_zone_label == "follower":
+                    self.counts["mover_zone"] += 1  # weight 1 (set above): the mover-aware follower's plan
+                    continue
+                if np.array_equal(out[i], HOLD_ACTION):
+                    # Wait, as the follower does, but face where the policy chose: at gas -1 the step is 0 m,
+                    # so the rotation turns the view only.
+                    out[i, 1] = np.clip(student_actions[i][1], -1.0, 1.0)
+                    self.counts["mover_zone"] += 1
+                    continue
             if self.only_when_unsafe:
                 clear, end = held_actions_clearance_m(f, p, float(yaw[i]), student_actions[i], self.horizon_steps,
                                                       cutoff_m=self.margin_m, mover_worst_case=self.mover_worst_case)

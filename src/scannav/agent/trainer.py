@@ -120,7 +120,8 @@ class Trainer:
                                    label=config.ppo.imitation_label,
                                    stall_gain_m=config.ppo.imitation_stall_gain_m,
                                    mover_worst_case=config.ppo.imitation_mover_worst_case,
-                                   mover_zone_m=config.ppo.imitation_mover_zone_m)  # clear error: bad env
+                                   mover_zone_m=config.ppo.imitation_mover_zone_m,
+                                   mover_zone_label=config.ppo.imitation_mover_zone_label)  # clear error: bad env
         mover_labeler = None
         if config.ppo.mover_aux_coef > 0:
             from .mover_labels import MoverLabeler

@@ -104,6 +104,10 @@ def register(sub) -> None:
                    help="with --imitate-when unsafe or --imitate-label nearest-safe: also label every state within M "
                         "metres of the box a moving wall or net sweeps, with the mover-aware route follower's action "
                         "(stop in front, wait for the gap, go; default 0: off)")
+    t.add_argument("--imitate-mover-zone-label", choices=("follower", "hold"), default=None,
+                   help="with --imitate-mover-zone: follower (default): label every state in the zone with the "
+                        "follower's action; hold: only where the follower holds position, as gas -1 and no climb "
+                        "with the policy's own rotation (elsewhere in the zone the unsafe test applies)")
     t.add_argument("--imitate-replay", type=int, default=0, metavar="N",
                    help="keep the labelled states of past rollouts, up to N (oldest dropped first), and have each "
                         "minibatch also regress the policy on a sample of them (DAgger's aggregated data set; "
@@ -225,6 +229,7 @@ def build_train_config(args):
                     imitation_stall_gain_m=args.imitate_stall,
                     imitation_mover_worst_case=args.imitate_movers == "either",
                     imitation_mover_zone_m=args.imitate_mover_zone,
+                    imitation_mover_zone_label=args.imitate_mover_zone_label or "follower",
                     imitation_replay_size=args.imitate_replay,
                     **({} if args.imitate_replay_batch is None else {"imitation_replay_batch": args.imitate_replay_batch}),
                     **({} if args.imitate_replay_coef is None else {"imitation_replay_coef": args.imitate_replay_coef}),
@@ -403,11 +408,12 @@ def cmd_train(args) -> int:
         if args.anneal_lr:
             raise ValueError("--anneal-lr belongs to a fresh run; --resume keeps the run's own learning-rate schedule")
         if (args.imitate or args.imitate_decay_steps or args.imitate_when or args.imitate_label or args.imitate_stall
-                or args.imitate_movers or args.imitate_mover_zone or args.imitate_replay
+                or args.imitate_movers or args.imitate_mover_zone or args.imitate_mover_zone_label
+                or args.imitate_replay
                 or args.imitate_replay_batch is not None or args.imitate_replay_coef is not None):
             raise ValueError("--imitate, --imitate-when, --imitate-label, --imitate-stall, --imitate-movers, "
-                             "--imitate-mover-zone, --imitate-replay(-batch, -coef) and --imitate-decay-steps belong "
-                             "to a fresh run; --resume keeps the run's own")
+                             "--imitate-mover-zone(-label), --imitate-replay(-batch, -coef) and --imitate-decay-steps "
+                             "belong to a fresh run; --resume keeps the run's own")
         trainer = resume_trainer(run_dir, total_env_steps=args.total_steps, torch_threads=args.threads,
                                  device=args.device, amp=args.amp, backend=args.backend, ray_options=ray_options(args))
     else:
@@ -428,6 +434,9 @@ def cmd_train(args) -> int:
         if args.imitate_mover_zone and not (args.imitate_when == "unsafe" or args.imitate_label == "nearest-safe"):
             raise ValueError("--imitate-mover-zone adds labels in front of movers to the unsafe ones: it needs "
                              "--imitate C with --imitate-when unsafe or --imitate-label nearest-safe")
+        if args.imitate_mover_zone_label and not args.imitate_mover_zone:
+            raise ValueError("--imitate-mover-zone-label says what is labelled in front of movers: it needs "
+                             "--imitate-mover-zone M with M > 0")
         if args.imitate_replay < 0:
             raise ValueError(f"--imitate-replay must be >= 0 states, got {args.imitate_replay}")
         if (args.imitate_replay or args.imitate_replay_batch is not None or args.imitate_replay_coef is not None) \

@@ -14,6 +14,11 @@ from ..config import FlightConfig
 from ..world.route import Route
 
 
+HOLD_ACTION = np.array([-1.0, 0.0, 0.0], dtype=np.float32)
+"""The action :class:`MoverAwareFollower` holds position with: gas -1 (the minimum forward step, 0 m by default),
+no rotation, no climb."""
+
+
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
     """Wrap radians to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
@@ -104,5 +109,5 @@ class MoverAwareFollower:
             offs.append(self._off(self.table, s))
         for p, off in zip(pts, offs):
             if self._sdf(self.course.geometry, p[None], off, self._moving).min() < self.margin_m:
-                return np.array([-1.0, 0.0, 0.0], dtype=np.float32)
+                return HOLD_ACTION.copy()
         return a
