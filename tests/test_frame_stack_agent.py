@@ -183,7 +183,8 @@ def test_cli_train_frame_stack_resume_export_and_eval(tmp_path, capsys):
     assert runs.load_checkpoint(runs.latest_checkpoint(run))["counters"]["global_step"] == 32
     capsys.readouterr()
     assert cli_main(["train", "--resume", "--frame-stack", "3", "--name", "fs", "--runs-dir", rd]) == 2
-    assert "--frame-stack, --frame-delta and --frame-delta-gain belong to a fresh run" in capsys.readouterr().err
+    assert "--frame-stack, --frame-stride, --frame-delta and --frame-delta-gain belong to a fresh" in \
+        capsys.readouterr().err
     assert cli_main(["train", "--course", "tiny", "--frame-stack", "5", "--name", "x", "--runs-dir", rd]) == 2
     assert "frame_stack" in capsys.readouterr().err
     # --init-from: a one-frame run's networks start a two-frame run (conv1 widened with zero older frames).

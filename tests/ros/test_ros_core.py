@@ -312,3 +312,44 @@ def test_online_learning_policy_reports_its_networks_stack():
     pol = SamplingPolicy(net, ("rgb", "depth"), (64, 64), np.random.default_rng(0))
     assert pol.frame_stack == 2 and PolicyCore(pol, CoreConfig(detect=False)).frame_stack == 2
     smoke_test(pol, (64, 64), "learner")  # stacked blanks: the network runs on them
+
+
+class Strided(Scripted):
+    """A policy trained on 2 frames 2 decisions apart (EnvConfig.frame_stack = 2, frame_stride = 2)."""
+
+    frame_stack = 2
+    frame_stride = 2
+
+
+def test_strided_policy_gets_every_other_frame_of_a_three_frame_buffer(tiny):
+    """A stride-2 two-frame policy sees slots 0 and 2 of what a three-frame policy sees at the same decision,
+    holds and refills included."""
+    drift = lambda t: pose_at(1.0 + 0.2 * t, yaw=0.1 * t)  # noqa: E731
+    images = lambda t: t <= 1.0 + 1e-9 or t >= 1.6  # noqa: E731  (a stale camera holds in between)
+    three, strided = Stacked(), Strided()
+    run(PolicyCore(three, CoreConfig(rate_hz=5.0)), Feeder(tiny), 0.0, 2.4, drift, images)
+    core = PolicyCore(strided, CoreConfig(rate_hz=5.0))
+    run(core, Feeder(tiny), 0.0, 2.4, drift, images)
+    assert (core.frame_stack, core.frame_stride) == (2, 2) and len(strided.seen) == len(three.seen) >= 8
+    for o3, o2 in zip(three.seen, strided.seen):
+        assert o2["rgb"].shape == (64, 64, 6) and o2["depth"].shape == (64, 64, 2)
+        assert o2["rgb"].tobytes() == np.concatenate([o3["rgb"][..., 0:3], o3["rgb"][..., 6:9]], -1).tobytes()
+        assert o2["depth"].tobytes() == o3["depth"][..., [0, 2]].tobytes()
+    assert sum(o["depth"][..., 0].tobytes() != o["depth"][..., 1].tobytes() for o in strided.seen) >= 4
+
+
+def test_policy_frame_stride_is_read_and_checked():
+    from scannav.ros.online.acting import SamplingPolicy
+    from scannav.ros.policy import policy_frame_stride
+
+    assert policy_frame_stride(Scripted()) == 1 and policy_frame_stride(Strided()) == 2
+    with pytest.raises(ValueError, match="policy.frame_stride must be an int"):
+        policy_frame_stride(type("Bad", (Strided,), {"frame_stride": 0})())
+    with pytest.raises(ValueError, match="needs a frame stack"):
+        policy_frame_stride(type("Bad", (Scripted,), {"frame_stride": 2})())
+
+    class Net:  # just what SamplingPolicy reads of a PolicyNet before acting
+        pre = type("Pre", (), {"frame_stack": 2})()
+
+    pol = SamplingPolicy(Net(), ("rgb", "depth"), (64, 64), np.random.default_rng(0), frame_stride=3)
+    assert pol.frame_stride == 3 and PolicyCore(pol, CoreConfig(detect=False)).frame_stride == 3

@@ -260,6 +260,8 @@ def _metadata(policy: LoadedPolicy) -> dict[str, str]:
     }
     if spec.frame_stack > 1:  # only then: a single-frame export's metadata stays what older scannav wrote
         values["frame_stack"] = spec.frame_stack
+    if spec.frame_stride > 1:  # likewise: consecutive frames keep the metadata older scannav wrote
+        values["frame_stride"] = spec.frame_stride
     try:
         return {META_PREFIX + k: json.dumps(v, default=_json_default, sort_keys=True) for k, v in values.items()}
     except (TypeError, ValueError) as e:

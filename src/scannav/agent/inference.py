@@ -26,7 +26,7 @@ noise drawn from a passed ``numpy.random.Generator``. Both are clipped to [-1, 1
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -35,7 +35,7 @@ import torch
 from gymnasium import spaces
 
 from .. import runs
-from ..env.frame_stack import MAX_FRAME_STACK, SINGLE_FRAME_KEYS  # numpy only
+from ..env.frame_stack import MAX_FRAME_STACK, SINGLE_FRAME_KEYS, check_frame_stride  # numpy only
 from ..runs import CheckpointError
 from .config import NetworkConfig, TrainConfig
 from .networks import OBS_KEYS, ActorCritic, obs_to_torch
@@ -70,7 +70,29 @@ def _frame_stack_of_config(d: dict[str, Any]) -> int:
     return k
 
 
+def _frame_stride_of_config(run_config: dict[str, Any], frames: int) -> int:
+    """``frame_stride`` of a run config: its observation_space block's, else its env block's (absent: 1, every
+    older run); CheckpointError for a bad value. No observation space shows the stride, so this is the only
+    place a checkpoint records it."""
+    for block in ("observation_space", "env"):
+        d = run_config.get(block)
+        if isinstance(d, dict) and "frame_stride" in d:
+            try:
+                return check_frame_stride(d["frame_stride"], frames, f"run config {block}.frame_stride")
+            except ValueError as e:
+                raise CheckpointError(str(e)) from None
+    return 1
+
+
 def _spec_from_run_config(run_config: dict[str, Any], network: NetworkConfig | None = None) -> ObsSpec | None:
+    spec = _spec_from_run_config_blocks(run_config, network)
+    if spec is not None:  # read even for one frame, so that a config with a stride and no stack is refused
+        stride = _frame_stride_of_config(run_config, spec.frame_stack)
+        spec = spec if stride == 1 else replace(spec, frame_stride=stride)
+    return spec
+
+
+def _spec_from_run_config_blocks(run_config: dict[str, Any], network: NetworkConfig | None) -> ObsSpec | None:
     d = run_config.get("observation_space")
     if isinstance(d, dict) and "keys" in d:
         keys = tuple(k for k in OBS_KEYS if k in d["keys"])

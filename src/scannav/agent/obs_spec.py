@@ -25,7 +25,7 @@ from typing import Any, NoReturn
 import numpy as np
 from gymnasium import spaces
 
-from ..env.frame_stack import FRAME_CHANNELS, frame_stack_of  # numpy only
+from ..env.frame_stack import FRAME_CHANNELS, check_frame_stride, frame_stack_of  # numpy only
 from ..env.goal import GOAL_DIM, GOAL_KEY, goal_box_clip_m, goal_space_bounds  # numpy only
 from .config import NetworkConfig
 
@@ -70,12 +70,16 @@ class ObsSpec:
     unknown (a foreign ONNX graph with a ``goal`` input), in which case it is not checked."""
     frame_stack: int = 1
     """Frames per image key, newest first (``EnvConfig.frame_stack``): ``rgb`` has 3k channels, ``depth`` k."""
+    frame_stride: int = 1
+    """Actions between those frames (``EnvConfig.frame_stride``). No observation space shows it (the shapes are
+    the same): it comes from a run config or an export's metadata, and 1 where neither says."""
 
     def __post_init__(self) -> None:
         if self.goal_max_distance_m is not None and not self.has_goal:
             raise ValueError(f"ObsSpec: goal_max_distance_m={self.goal_max_distance_m} given without has_goal")
         if isinstance(self.frame_stack, bool) or not isinstance(self.frame_stack, int) or self.frame_stack < 1:
             raise ValueError(f"ObsSpec: frame_stack must be an int >= 1, got {self.frame_stack!r}")
+        check_frame_stride(self.frame_stride, self.frame_stack, "ObsSpec: frame_stride")
 
     def channels(self, key: str) -> int:
         """Channels of image key ``key`` ("rgb" or "depth") in this spec's observations: per frame x frames."""
@@ -121,6 +125,8 @@ class ObsSpec:
         if self.has_goal:
             goal = f" + goal (<= {self.goal_max_distance_m:g} m)" if self.goal_max_distance_m else " + goal"
         frames = f" x {self.frame_stack} frames" if self.frame_stack > 1 else ""
+        if self.frame_stride > 1:
+            frames += f" {self.frame_stride} actions apart"
         return f"{'+'.join(self.keys)} {size}{frames}{rng}{goal}"
 
 
@@ -137,6 +143,8 @@ def describe_spec(spec: ObsSpec) -> dict[str, Any]:
         out["goal_max_distance_m"] = spec.goal_max_distance_m
     if spec.frame_stack > 1:  # likewise: a single-frame run's description is unchanged
         out["frame_stack"] = spec.frame_stack
+    if spec.frame_stride > 1:
+        out["frame_stride"] = spec.frame_stride
     return out
 
 

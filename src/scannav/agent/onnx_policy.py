@@ -57,7 +57,7 @@ from typing import Any, Callable, Mapping, NoReturn
 import numpy as np
 
 from .config import TrainConfig
-from ..env.frame_stack import FRAME_CHANNELS  # numpy only
+from ..env.frame_stack import FRAME_CHANNELS, check_frame_stride  # numpy only
 from .obs_spec import GOAL_DIM, GOAL_KEY, OBS_KEYS, ObsSpec, check_compatible, check_goal_obs, trunk_cells
 
 ACTION_DIM = 3
@@ -189,6 +189,9 @@ class OnnxPolicy:
         self.train_config: TrainConfig | None = None
         self._cells: int | None = None
         self._meta_frames = 1
+        self.frame_stride: int = 1
+        """Actions between the stacked frames (an export's metadata ``frame_stride``; 1 where absent: a graph's
+        inputs cannot show it)."""
         if meta is not None:
             self._read_metadata(meta, where)
             self._check_graph(keys, inputs, hw, outputs, where)
@@ -279,6 +282,7 @@ class OnnxPolicy:
             if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
                 raise ValueError(f"frame_stack {frames!r} is not an int >= 1")
             self._meta_frames = frames
+            self.frame_stride = check_frame_stride(meta.get("frame_stride", 1), frames, "frame_stride")
         except (KeyError, TypeError, ValueError) as e:
             _fail(f"{where}: metadata incomplete or malformed ({e!r})")
         if self.log_std.shape != (ACTION_DIM,):
@@ -324,7 +328,8 @@ class OnnxPolicy:
             h, w = self.image_hw or (None, None)
             cells = self._cells if self._cells is not None else (trunk_cells(h, w) if h is not None else 0)
             self._spec = ObsSpec(self.obs_keys, h, w, cells, self.max_range_m, has_goal=self.has_goal,
-                                 goal_max_distance_m=self.goal_max_distance_m, frame_stack=self.frame_stack)
+                                 goal_max_distance_m=self.goal_max_distance_m, frame_stack=self.frame_stack,
+                                 frame_stride=self.frame_stride)
         return self._spec
 
     def check_compatible(self, observation_space, allow_extra_keys: bool = False) -> None:

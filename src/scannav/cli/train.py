@@ -30,7 +30,9 @@ weights start at zero). ``--frame-delta`` (with ``--frame-stack``) feeds the
 networks each older frame as its difference from the newest
 (``NetworkConfig.frame_delta``): the same policies, but motion filters that
 Adam trains at the rate of the others (``--frame-delta-gain G``: G times
-that rate); exports take raw frames as before. ``--mover-aux C`` adds an
+that rate); exports take raw frames as before. ``--frame-stride S`` (with
+``--frame-stack``) spaces the stacked frames S actions apart, so the same
+network remembers (K-1)S actions back. ``--mover-aux C`` adds an
 auxiliary head that predicts which way the moving wall or net in view moves
 (privileged labels, :mod:`scannav.agent.mover_labels`), weighted C in the loss.
 """
@@ -135,6 +137,10 @@ def register(sub) -> None:
     t.add_argument("--frame-stack", type=int, default=None, metavar="K",
                    help="observe the last K frames (1-4), newest first: rgb 3K channels, depth K, so the policy can "
                         "see which way walls and nets move (default: 1, the paper's single frame; beyond the paper)")
+    t.add_argument("--frame-stride", type=int, default=None, metavar="S",
+                   help="with --frame-stack K >= 2: the stacked frames are S actions apart (1-8), the frames 0, S, "
+                        "..., (K-1)S actions ago, so the policy remembers a wall that slid out of view "
+                        "(default: 1, consecutive frames; beyond the paper)")
     t.add_argument("--frame-delta", action="store_true",
                    help="with --frame-stack K >= 2: the networks read each older frame as its difference from the "
                         "newest (the same policies; the motion filters learn at the rate of the others)")
@@ -320,11 +326,15 @@ def build_env_config(args):
         if not args.goal_obs and args.goal_anywhere_prob > 0:
             raise ValueError("--goal-anywhere-prob: a course with its goal anywhere and no H sign needs --goal-obs "
                              "(the policy must be told where the goal is)")
-    frames = getattr(args, "frame_stack", None)
+    frames, stride = getattr(args, "frame_stack", None), getattr(args, "frame_stride", None)
+    if stride is not None and (frames or 1) < 2:
+        raise ValueError("--frame-stride needs --frame-stack K with K >= 2 (it spaces the stacked frames apart)")
     try:
         cfg = EnvConfig(obs_mode=args.obs, max_steps=args.max_steps, start=StartConfig(mode=args.start),
-                        frame_stack=1 if frames is None else frames)
+                        frame_stack=1 if frames is None else frames, frame_stride=1 if stride is None else stride)
     except ValueError as e:
+        if "frame_stride" in str(e):
+            raise ValueError(f"--frame-stride: {e}") from e
         if "frame_stack" in str(e):
             raise ValueError(f"--frame-stack: {e}") from e
         raise
@@ -397,9 +407,9 @@ def cmd_train(args) -> int:
         if getattr(args, "mover_aux", None) is not None or getattr(args, "mover_aux_range", None) is not None:
             raise ValueError("--mover-aux and --mover-aux-range belong to a fresh run; --resume keeps the run's own")
         if getattr(args, "frame_stack", None) is not None or getattr(args, "frame_delta", False) or \
-                getattr(args, "frame_delta_gain", None) is not None:
-            raise ValueError("--frame-stack, --frame-delta and --frame-delta-gain belong to a fresh run; --resume "
-                             "keeps the run's own (its env and network configs)")
+                getattr(args, "frame_delta_gain", None) is not None or getattr(args, "frame_stride", None) is not None:
+            raise ValueError("--frame-stack, --frame-stride, --frame-delta and --frame-delta-gain belong to a fresh "
+                             "run; --resume keeps the run's own (its env and network configs)")
         for dest in COURSE_STREAM_OPTIONS:
             if getattr(args, dest, None) is not None:
                 raise ValueError(f"{_flag(dest)} belongs to a fresh run; --resume keeps the run's own course stream")

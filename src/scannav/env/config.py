@@ -9,7 +9,7 @@ from ..perception.obstacles import DetectorConfig
 from .goal import GoalConfig
 from .noise import NoiseConfig
 from .rewards import RewardConfig
-from .frame_stack import MAX_FRAME_STACK  # noqa: F401 (EnvConfig's bound, re-exported)
+from .frame_stack import MAX_FRAME_STACK, MAX_FRAME_STRIDE, check_frame_stride  # noqa: F401 (bounds, re-exported)
 from .starts import StartConfig
 
 OBS_MODES = ("depth", "rgb", "rgbd")
@@ -46,6 +46,10 @@ class EnvConfig:
     """Frames per image key, 1..4, newest first: ``rgb`` gets 3k channels (0:3 the current frame, 3:6 the one
     before, ...), ``depth`` k channels (0 the current). Beyond the paper (its SCAN sees one frame, §3): with
     k > 1 the direction of moving walls and nets becomes observable. 1 = the paper's observation, exactly."""
+    frame_stride: int = 1
+    """Actions between stacked frames, 1..8 (> 1 needs ``frame_stack`` >= 2): the stack holds the frames 0, s,
+    ..., (k-1)s actions ago, so a k-frame policy remembers (k-1)s actions (at 2 Hz, (k-1)s/2 s) back.
+    Beyond the paper. 1 = consecutive frames, exactly as before."""
 
     def __post_init__(self) -> None:
         if self.obs_mode not in OBS_MODES:
@@ -56,3 +60,4 @@ class EnvConfig:
         # bool is an int subclass: True would silently mean 1 frame.
         if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_FRAME_STACK:
             raise ValueError(f"EnvConfig.frame_stack must be an int in [1, {MAX_FRAME_STACK}], got {k!r}")
+        check_frame_stride(self.frame_stride, k)

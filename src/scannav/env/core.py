@@ -97,7 +97,8 @@ class TaskBatch:
         self.ep_path_m = np.zeros(n)
         self.frame = None
         cam = cfg.world.camera
-        self.frames: FrameStack | None = (FrameStack(n, cfg.frame_stack, cam.height_px, cam.width_px)
+        self.frames: FrameStack | None = (FrameStack(n, cfg.frame_stack, cam.height_px, cam.width_px,
+                                                     cfg.frame_stride)
                                           if cfg.frame_stack > 1 and stack_frames else None)
         """The last ``frame_stack`` observed frames (None with frame_stack = 1 or ``stack_frames`` False)."""
         # The goal observation (only with goal_obs: nothing is built or drawn otherwise).

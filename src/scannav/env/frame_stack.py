@@ -1,4 +1,5 @@
-"""The last k observed camera frames of B envs (``EnvConfig.frame_stack``), newest first.
+"""The last k observed camera frames of B envs (``EnvConfig.frame_stack``), newest first,
+``EnvConfig.frame_stride`` = s actions apart.
 
 Beyond the paper: its SCAN sees one RGB-D frame (§3), from which the direction
 of a moving wall or net (0.5 m per action) cannot be told. Stacking the last k
@@ -9,6 +10,14 @@ observation is a copy: ``rgb`` (B, H, W, 3k) uint8 with channels 3j:3j+3 the
 frame j actions ago (j = 0: the current one), ``depth`` (B, H, W, k) float32
 metres with channel j the frame j actions ago. The frames are the observed ones
 (camera noise included), as the policy saw them.
+
+With a stride s > 1 (beyond the paper, and beyond DQN's stack) the slots are the
+frames 0, s, 2s, ..., (k-1)s actions ago: the same k-frame network remembers
+(k-1)s actions back. Why: a wall sliding over the route enters the 90° view from
+the side and is often out of it again in the last two frames when the drone
+reaches its sweep, yet in view 3-8 actions earlier (``reports/notes.md``,
+"Movers: where the navigator fails"). The history then keeps all (k-1)s + 1
+frames (:attr:`FrameStack.span`) and the observation picks every s-th.
 
 Protocol, shared by :class:`~scannav.env.core.TaskBatch` and
 :class:`~scannav.env.multi_course.MultiCourseTask` so that both stack alike:
@@ -34,6 +43,9 @@ FRAME_CHANNELS = {"rgb": 3, "depth": 1}
 """Channels of one frame per image key; a stack of k frames has k times as many."""
 MAX_FRAME_STACK = 4
 """Largest ``EnvConfig.frame_stack``: 4 frames span 1.5 s at the 2 Hz action rate (DQN's stack of 4)."""
+MAX_FRAME_STRIDE = 8
+"""Largest ``EnvConfig.frame_stride``: two frames 8 actions (4 s at 2 Hz) apart cover every wall the
+navigator hit on mover-only courses but 3 of 64 (``reports/notes.md``, "Movers: where the navigator fails")."""
 SINGLE_FRAME_KEYS = {sum(FRAME_CHANNELS[k] for k in keys): keys for keys in (("depth",), ("rgb",), ("rgb", "depth"))}
 """A network's input channels for one frame -> its image keys (1 depth, 3 rgb, 4 rgbd), rgb before depth."""
 
@@ -58,17 +70,37 @@ def frame_stack_of(observation_space: spaces.Dict) -> int:
     return next(iter(stacks.values()), 1)
 
 
-class FrameStack:
-    """Rolling history of the last ``k`` frames of ``n`` envs (see module doc)."""
+def check_frame_stride(stride, k: int, what: str = "EnvConfig.frame_stride") -> int:
+    """``stride`` as an int in [1, MAX_FRAME_STRIDE] (and 1 unless ``k`` >= 2 frames are stacked), or a
+    ValueError naming ``what``."""
+    # bool is an int subclass: True would silently mean a stride of 1.
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or not 1 <= stride <= MAX_FRAME_STRIDE:
+        raise ValueError(f"{what} must be an int in [1, {MAX_FRAME_STRIDE}], got {stride!r}")
+    if stride > 1 and k < 2:
+        raise ValueError(f"{what} = {stride} needs a frame stack (frame_stack >= 2): with {k} frame there are no "
+                         "older frames to space apart")
+    return int(stride)
 
-    def __init__(self, n: int, k: int, height_px: int, width_px: int):
+
+class FrameStack:
+    """Rolling history of the last ``k`` frames of ``n`` envs, ``stride`` actions apart (see module doc)."""
+
+    def __init__(self, n: int, k: int, height_px: int, width_px: int, stride: int = 1):
         if k < 2:
             raise ValueError(f"FrameStack needs k >= 2 frames (k = 1 is the plain observation), got {k}")
         self.n, self.k = n, k
-        self.rgb = np.zeros((n, height_px, width_px, RGB_CHANNELS * k), np.uint8)
-        """(n, H, W, 3k) uint8, newest frame in channels 0:3."""
-        self.depth_m = np.zeros((n, height_px, width_px, k), np.float32)
-        """(n, H, W, k) float32 metres, newest frame in channel 0."""
+        self.stride = check_frame_stride(stride, k, "FrameStack stride")
+        """Actions between consecutive observed slots."""
+        self.span = (k - 1) * self.stride + 1
+        """Frames kept: the current one and the (k-1)·stride before it."""
+        self.rgb = np.zeros((n, height_px, width_px, RGB_CHANNELS * self.span), np.uint8)
+        """(n, H, W, 3·span) uint8, every kept frame, newest in channels 0:3 (the observation picks every
+        stride-th)."""
+        self.depth_m = np.zeros((n, height_px, width_px, self.span), np.float32)
+        """(n, H, W, span) float32 metres, newest frame in channel 0."""
+        slots = np.arange(k) * self.stride
+        self._rgb_channels = (RGB_CHANNELS * slots[:, None] + np.arange(RGB_CHANNELS)).ravel()
+        self._depth_channels = slots
         self.fresh = np.ones(n, dtype=bool)
         """Envs whose next recorded frame fills every slot (restarted, not yet recorded)."""
 
@@ -90,24 +122,33 @@ class FrameStack:
         self.depth_m[idx, ..., 0] = depth_m
         new = idx[self.fresh[idx]]
         if len(new):
-            self.rgb[new] = np.tile(self.rgb[new, ..., :RGB_CHANNELS], (1, 1, 1, self.k))
-            self.depth_m[new] = np.repeat(self.depth_m[new, ..., :1], self.k, axis=-1)
+            self.rgb[new] = np.tile(self.rgb[new, ..., :RGB_CHANNELS], (1, 1, 1, self.span))
+            self.depth_m[new] = np.repeat(self.depth_m[new, ..., :1], self.span, axis=-1)
             self.fresh[new] = False
 
     def observation(self, sel: int | slice | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(rgb, depth) stacks of envs ``sel``, copies (the history changes in place at the next step)."""
-        return self.rgb[sel].copy(), self.depth_m[sel].copy()
+        """(rgb, depth) stacks of envs ``sel``: (.., H, W, 3k) and (.., H, W, k), the frames 0, s, .., (k-1)s
+        actions ago; copies (the history changes in place at the next step)."""
+        if self.stride == 1:
+            return self.rgb[sel].copy(), self.depth_m[sel].copy()
+        return self.rgb[sel][..., self._rgb_channels], self.depth_m[sel][..., self._depth_channels]
 
     # -- checkpointing -------------------------------------------------------------------------------
     def state_dict(self) -> dict:
         """The history (for a bit-identical resume)."""
-        return {"k": self.k, "rgb": self.rgb.copy(), "depth_m": self.depth_m.copy(), "fresh": self.fresh.copy()}
+        out = {"k": self.k, "rgb": self.rgb.copy(), "depth_m": self.depth_m.copy(), "fresh": self.fresh.copy()}
+        if self.stride > 1:  # only then: a stride-1 state keeps exactly the keys older scannav wrote
+            out["stride"] = self.stride
+        return out
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore :meth:`state_dict` output (same k, batch and image size; ValueError otherwise)."""
+        """Restore :meth:`state_dict` output (same k, stride, batch and image size; ValueError otherwise)."""
         if int(state["k"]) != self.k:
             raise ValueError(f"env state holds a stack of {state['k']} frames, this env stacks "
                              f"EnvConfig.frame_stack = {self.k}")
+        if int(state.get("stride", 1)) != self.stride:
+            raise ValueError(f"env state holds frames {state.get('stride', 1)} action(s) apart, this env's "
+                             f"EnvConfig.frame_stride is {self.stride}")
         rgb, depth = np.asarray(state["rgb"]), np.asarray(state["depth_m"])
         if rgb.shape != self.rgb.shape or depth.shape != self.depth_m.shape:
             raise ValueError(f"env state's frame stack has shapes {rgb.shape}/{depth.shape}, this env's "
@@ -118,9 +159,15 @@ class FrameStack:
 
 
 def check_stack_state(state: dict, stack: FrameStack | None) -> None:
-    """ValueError unless ``state`` (an env state_dict) was saved with as many frames as ``stack`` holds."""
+    """ValueError unless ``state`` (an env state_dict) was saved with as many frames, as far apart, as
+    ``stack`` holds."""
     saved = int(state["frame_stack"]["k"]) if "frame_stack" in state else 1
     here = 1 if stack is None else stack.k
     if saved != here:
         raise ValueError(f"env state was saved with EnvConfig.frame_stack = {saved}, this env has "
                          f"frame_stack = {here}")
+    saved_s = int(state["frame_stack"].get("stride", 1)) if "frame_stack" in state else 1
+    here_s = 1 if stack is None else stack.stride
+    if saved_s != here_s:
+        raise ValueError(f"env state was saved with EnvConfig.frame_stride = {saved_s}, this env has "
+                         f"frame_stride = {here_s}")

@@ -101,7 +101,8 @@ class MultiCourseTask:
         self._movers = np.zeros(n, dtype=np.int64)  # movers of each sub-env's course
         self.depth_m = np.full((n, cam.height_px, cam.width_px), cam.max_range_m, np.float32)
         self.rgb = np.zeros((n, cam.height_px, cam.width_px, 3), np.uint8)
-        self.frames: FrameStack | None = (FrameStack(n, cfg.frame_stack, cam.height_px, cam.width_px)
+        self.frames: FrameStack | None = (FrameStack(n, cfg.frame_stack, cam.height_px, cam.width_px,
+                                                     cfg.frame_stride)
                                           if cfg.frame_stack > 1 else None)
         """Every sub-env's last ``frame_stack`` observed frames (None with frame_stack = 1)."""
         self.specs = [self.stream.draw() for _ in range(n)]

@@ -321,6 +321,9 @@ def policy_env_config(policy, obs_mode: str | None = None, max_steps: int | None
         # A frame-stacking policy whose run config does not say so (a weights-only checkpoint, a foreign
         # ONNX graph): its inputs' channels fix the number of frames.
         cfg = dataclasses.replace(cfg, frame_stack=spec.frame_stack)
+    if spec.frame_stride != cfg.frame_stride:
+        # Likewise for the stride, which only a run config or an export's metadata records.
+        cfg = dataclasses.replace(cfg, frame_stride=spec.frame_stride)
     if max_steps is not None:
         cfg = dataclasses.replace(cfg, max_steps=max_steps)
     return eval_env_config(cfg, obs_mode or spec.obs_mode)

@@ -63,7 +63,8 @@ from scannav.world.flight import action_to_waypoint
 
 from .goal_input import GoalInput, GoalStatus, goal_config_of
 from .image_codec import ImageFormatError, Intrinsics, camera_config_from_intrinsics, fit_image, fit_intrinsics
-from .policy import check_action, policy_frame_stack, policy_goal_max_distance_m, policy_image_hw, policy_obs_keys
+from .policy import (check_action, policy_frame_stack, policy_frame_stride, policy_goal_max_distance_m,
+                     policy_image_hw, policy_obs_keys)
 from .safety import HoldLatch, Pose, SafetyConfig, Watchdog
 
 FLY, HOLD = "fly", "hold"
@@ -185,7 +186,10 @@ class PolicyCore:
         self._next_cmd_s = -math.inf
         self.frame_stack = policy_frame_stack(policy)
         """Frames per image key the policy reads (1: the paper's single frame)."""
-        self._history = FrameStack(1, self.frame_stack, *self.image_hw) if self.frame_stack > 1 else None
+        self.frame_stride = policy_frame_stride(policy)
+        """Decisions between the stacked frames (1: consecutive; ``EnvConfig.frame_stride``)."""
+        self._history = (FrameStack(1, self.frame_stack, *self.image_hw, stride=self.frame_stride)
+                         if self.frame_stack > 1 else None)
         # The history is touched on the tick thread only (tick and _hold), so it needs no lock.
         if cfg.detect:  # compile / load the detector's numba kernel now, not on the first flown tick
             h, w = self.image_hw

@@ -39,6 +39,7 @@ import numpy as np
 
 # torch-free: serving an ONNX policy needs numpy and onnxruntime only.
 from scannav.agent.onnx_policy import load_onnx_policy
+from scannav.env.frame_stack import check_frame_stride
 from scannav.env.goal import GOAL_KEY
 
 IMAGE_KEYS = ("rgb", "depth")
@@ -112,6 +113,16 @@ def policy_frame_stack(policy) -> int:
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
         raise ValueError(f"policy.frame_stack must be an int >= 1, got {k!r}")
     return int(k)
+
+
+def policy_frame_stride(policy) -> int:
+    """Actions between the stacked frames ``policy`` reads: its ``frame_stride``, else its
+    ``spec.frame_stride``, else 1 (ValueError for a bad value or a stride without a stack)."""
+    s = getattr(policy, "frame_stride", None)
+    if s is None:
+        spec = vars(policy).get("spec") if hasattr(policy, "__dict__") else None  # a field, never a property
+        s = getattr(spec, "frame_stride", 1)
+    return check_frame_stride(s, policy_frame_stack(policy), "policy.frame_stride")
 
 
 def policy_image_hw(policy, default_hw: tuple[int, int]) -> tuple[int, int]:

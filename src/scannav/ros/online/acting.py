@@ -42,12 +42,14 @@ class SamplingPolicy:
     """The policy the node serves while learning: Gaussian samples, weights swapped atomically by the learner."""
 
     def __init__(self, net: PolicyNet, obs_keys: tuple[str, ...], image_hw: tuple[int, int] | None,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, frame_stride: int = 1) -> None:
         self.obs_keys = tuple(obs_keys)
         if image_hw is not None:
             self.image_hw = (int(image_hw[0]), int(image_hw[1]))
         self.frame_stack = int(net.pre.frame_stack)
         """Frames per image key the network reads (the node's core then feeds its rolling frame buffer)."""
+        self.frame_stride = int(frame_stride)
+        """Decisions between those frames (the run's ``EnvConfig.frame_stride``; the network cannot show it)."""
         self._rng = rng  # used only on the acting (tick) thread
         self._lock = threading.Lock()
         self._net, self._version = net, 0

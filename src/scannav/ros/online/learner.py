@@ -100,9 +100,11 @@ class OnlineLearner:
     def __init__(self, model: ActorCritic, train_config: TrainConfig, run_dir: str | Path,
                  cfg: LearnerConfig = LearnerConfig(), *, image_hw: tuple[int, int] | None = None,
                  course=None, reward: R.RewardConfig | None = None, checkpoint: dict | None = None,
-                 run_config: dict | None = None, log: Callable[[str, str], None] | None = None) -> None:
+                 run_config: dict | None = None, log: Callable[[str, str], None] | None = None,
+                 frame_stride: int = 1) -> None:
         """``model`` is trained in place (the acting copy is separate); ``checkpoint`` is the source checkpoint
-        dict (optimizer, β, counters, reward scaler); ``run_config`` is saved with every checkpoint."""
+        dict (optimizer, β, counters, reward scaler); ``run_config`` is saved with every checkpoint;
+        ``frame_stride`` is the decisions between a frame-stacking policy's frames (its run's)."""
         self.cfg, self._log = cfg, log or (lambda level, msg: None)
         torch.set_num_threads(cfg.torch_threads)
         ck = checkpoint or {}
@@ -132,7 +134,8 @@ class OnlineLearner:
         seeds = np.random.SeedSequence(cfg.seed).spawn(2)
         self.rng = np.random.default_rng(seeds[1])  # minibatch shuffles (learner thread)
         acting = copy.deepcopy(model.policy).eval().requires_grad_(False)
-        self.policy = SamplingPolicy(acting, model.obs_keys, image_hw, np.random.default_rng(seeds[0]))
+        self.policy = SamplingPolicy(acting, model.obs_keys, image_hw, np.random.default_rng(seeds[0]),
+                                     frame_stride=frame_stride)
         self.rewards = OnboardReward(reward or R.RewardConfig(), course)
         self.run_dir = Path(run_dir)
         self.run_config = dict(run_config or {})
@@ -430,6 +433,6 @@ def learner_from_path(policy_path: str | Path, run_dir: str | Path | None = None
         run_config["observation_space"] = describe_spec(loaded.spec)  # a navigator's goal clip included
     learner = OnlineLearner(loaded.model, loaded.train_config or TrainConfig(), run_dir, cfg,
                             image_hw=loaded.image_hw, course=course, reward=reward, checkpoint=data,
-                            run_config=run_config, log=log)
+                            run_config=run_config, log=log, frame_stride=loaded.spec.frame_stride)
     smoke_test(learner.policy, image_hw, str(p))
     return learner
