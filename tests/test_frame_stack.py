@@ -205,10 +205,12 @@ def test_procgen_fast_path_stack_shifts_and_autoresets_fill():
     assert resets >= 2
 
 
-@pytest.mark.parametrize("kind", ["vector", "procgen"])
-def test_vector_resume_mid_episode_is_identical(kind):
+@pytest.mark.parametrize("kind,stride", [("vector", 1), ("procgen", 1), ("vector", 4)])
+def test_vector_resume_mid_episode_is_identical(kind, stride):
+    """Also with a strided stack (EnvConfig.frame_stride, tests/test_frame_stride.py): its hidden frames resume too."""
     if kind == "vector":
-        make = lambda: ScanNavVectorEnv("dynamic", num_envs=2, config=EnvConfig(frame_stack=2, noise=NOISY))  # noqa: E731
+        make = lambda: ScanNavVectorEnv("dynamic", num_envs=2, config=EnvConfig(  # noqa: E731
+            frame_stack=2, frame_stride=stride, noise=NOISY))
     else:
         make = lambda: ProcgenVectorEnv(2, EnvConfig(frame_stack=2), ProcgenEnvConfig(  # noqa: E731
             pool_size=2, noise_randomisation=True))

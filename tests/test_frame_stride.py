@@ -134,21 +134,15 @@ def test_procgen_fast_path_strided_stack_is_every_sth_frame_of_a_plain_stack():
     assert resets >= 2
 
 
-def test_strided_resume_mid_episode_is_identical_and_another_stride_is_refused():
+def test_a_state_of_another_stride_is_refused():
+    """(A strided env resumes bit-identically: tests/test_frame_stack.py's resume test, stride 4.)"""
     make = lambda s: ScanNavVectorEnv("dynamic", num_envs=2,  # noqa: E731
                                       config=EnvConfig(frame_stack=2, frame_stride=s, noise=NOISY))
-    acts = _actions(np.random.default_rng(2), (16, 2, 3))
-    a, b = make(4), make(4)
+    a, c = make(4), make(2)
     a.reset(seed=7)
-    for x in acts[:6]:
-        a.step(x)
-    b.load_state_dict(copy.deepcopy(a.state_dict()))
-    for x in acts[6:]:
-        oa, ra, *_ = a.step(x)
-        ob, rb, *_ = b.step(x)
-        assert ra.tobytes() == rb.tobytes() and all(oa[k].tobytes() == ob[k].tobytes() for k in oa)
-    c = make(2)
     c.reset(seed=7)
+    for x in _actions(np.random.default_rng(2), (3, 2, 3)):
+        a.step(x)
     with pytest.raises(ValueError, match="frame_stride"):
         c.load_state_dict(a.state_dict())
 
