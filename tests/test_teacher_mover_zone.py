@@ -155,13 +155,21 @@ ARGS = ["--course", "dynamic", "--obs", "depth", "--envs", "2", "--horizon", "32
         "--no-progress", "--total-steps", "64"]
 
 
+def _assert_refused(rd: str, capsys, cases) -> None:
+    """Each (argv, message): `scannav train` (fresh on ARGS, or --resume) exits 2 and says the message."""
+    for argv, msg in cases:
+        full = ["--total-steps", "128", "--no-progress", *argv] if "--resume" in argv else [*ARGS, *argv]
+        assert main(["train", *full, "--runs-dir", rd]) == 2, argv
+        assert msg in capsys.readouterr().err, argv
+
+
 def test_cli_flag_reaches_the_run_is_logged_and_bad_uses_are_refused(tmp_path, capsys):
     rd = str(tmp_path)
     assert main(["train", *ARGS, "--imitate", "2", "--imitate-label", "nearest-safe", "--imitate-mover-zone", "3",
                  "--name", "mz", "--runs-dir", rd]) == 0
     assert runs.read_run_config(tmp_path / "mz")["train"]["ppo"]["imitation_mover_zone_m"] == 3.0
     before = sorted(p.name for p in (tmp_path / "mz" / "checkpoints").iterdir())
-    for argv, msg in (
+    _assert_refused(rd, capsys, (
         (["--imitate-mover-zone", "2", "--name", "n1"], "--imitate-mover-zone adds labels"),
         (["--imitate", "1", "--imitate-mover-zone", "2", "--name", "n2"], "--imitate-mover-zone adds labels"),
         (["--imitate", "1", "--imitate-label", "nearest-safe", "--imitate-mover-zone", "-1", "--name", "n3"],
@@ -169,10 +177,7 @@ def test_cli_flag_reaches_the_run_is_logged_and_bad_uses_are_refused(tmp_path, c
         (["--imitate", "1", "--imitate-label", "nearest-safe", "--imitate-mover-zone", "nan", "--name", "n4"],
          "--imitate-mover-zone must be a finite distance"),
         (["--resume", "--imitate-mover-zone", "2", "--name", "mz"], "belong to a fresh run"),
-    ):
-        full = ["--total-steps", "128", "--no-progress", *argv] if "--resume" in argv else [*ARGS, *argv]
-        assert main(["train", *full, "--runs-dir", rd]) == 2, argv
-        assert msg in capsys.readouterr().err, argv
+    ))
     assert sorted(p.name for p in (tmp_path / "mz" / "checkpoints").iterdir()) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mz"]  # the refused runs wrote no folder
 
@@ -224,12 +229,9 @@ def test_hold_zone_label_is_refused_where_it_means_nothing(tmp_path, capsys):
     assert main(["train", *ARGS, "--imitate", "2", "--imitate-label", "nearest-safe", "--imitate-mover-zone", "3",
                  "--imitate-mover-zone-label", "hold", "--name", "mh", "--runs-dir", rd]) == 0
     assert runs.read_run_config(tmp_path / "mh")["train"]["ppo"]["imitation_mover_zone_label"] == "hold"
-    for argv, msg in (
+    _assert_refused(rd, capsys, (
         (["--imitate", "1", "--imitate-label", "nearest-safe", "--imitate-mover-zone-label", "hold", "--name", "h1"],
          "--imitate-mover-zone-label says what is labelled"),
         (["--resume", "--imitate-mover-zone-label", "hold", "--name", "mh"], "belong to a fresh run"),
-    ):
-        full = ["--total-steps", "128", "--no-progress", *argv] if "--resume" in argv else [*ARGS, *argv]
-        assert main(["train", *full, "--runs-dir", rd]) == 2, argv
-        assert msg in capsys.readouterr().err, argv
+    ))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mh"]

@@ -44,8 +44,9 @@ FRAME_CHANNELS = {"rgb": 3, "depth": 1}
 MAX_FRAME_STACK = 4
 """Largest ``EnvConfig.frame_stack``: 4 frames span 1.5 s at the 2 Hz action rate (DQN's stack of 4)."""
 MAX_FRAME_STRIDE = 8
-"""Largest ``EnvConfig.frame_stride``: two frames 8 actions (4 s at 2 Hz) apart cover every wall the
-navigator hit on mover-only courses but 3 of 64 (``reports/notes.md``, "Movers: where the navigator fails")."""
+"""Largest ``EnvConfig.frame_stride``: frames up to 8 actions (4 s at 2 Hz) apart. On mover-only courses the mover
+the shipped navigator hit was in view 4-8 actions before most of its crashes and rarely only earlier
+(``reports/notes.md``, "Movers: where the navigator fails")."""
 SINGLE_FRAME_KEYS = {sum(FRAME_CHANNELS[k] for k in keys): keys for keys in (("depth",), ("rgb",), ("rgb", "depth"))}
 """A network's input channels for one frame -> its image keys (1 depth, 3 rgb, 4 rgbd), rgb before depth."""
 
